@@ -46,5 +46,17 @@ install(DIRECTORY launch_scripts/
   PATTERN "__pycache__" EXCLUDE
 )
 
+# `colcon test`: the whole pytest suite, run from the source tree against the installed package (the tests find the
+# executables through the ament index, as `ros2 run` does). Each DDS test claims a ROS_DOMAIN_ID of its own and keeps
+# discovery on loopback.
+if(BUILD_TESTING)
+  find_package(ament_cmake_pytest REQUIRED)
+  ament_add_pytest_test(rollflap_ros_pytest tests
+    WORKING_DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}
+    ENV ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+    TIMEOUT 1800
+  )
+endif()
+
 ament_export_dependencies(rosidl_default_runtime)
 ament_package()

@@ -41,6 +41,7 @@ $(BUILD)/CMakeCache.txt: $(DEPS_STAMP)
 	  -DPython3_EXECUTABLE=$(abspath $(PY)) -DBUILD_TESTING=OFF \
 	  -DCMAKE_PROJECT_INCLUDE=$(abspath cmake/pypi_wheels_fixup.cmake) > $(BUILD).configure.log 2>&1 \
 	  || { tail -n 40 $(BUILD).configure.log; rm -f $@; exit 1; }
+	touch $@  # cmake leaves an unchanged cache untouched: without this every make would configure again
 
 $(INSTALL_STAMP): $(BUILD)/CMakeCache.txt $(SOURCES)
 	@echo "==> building and installing the package into $(VENV)"

@@ -37,8 +37,15 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- rollflap record and its reader: the mcap Python packages come from pip (PyPI). rosdep's key
+       mcap-ros2-support is a pip key on every platform and pulls in `mcap` as its own dependency; rosdep has no key
+       for `mcap` alone and Debian no package of either. On Ubuntu 24.04 rosdep's pip installs need
+       PIP_BREAK_SYSTEM_PACKAGES=1 (or `pip install mcap mcap-ros2-support` into a venv). -->
+  <exec_depend>mcap-ros2-support</exec_depend>
 
+  <test_depend>ament_cmake_pytest</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 
   <member_of_group>rosidl_interface_packages</member_of_group>

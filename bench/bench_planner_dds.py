@@ -42,9 +42,9 @@ def _default_planner():
 
 
 def _qos():
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rollflap_ros.messages import COMMAND_QOS
 
-    return QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)  # as the planner's command/profile QoS
+    return COMMAND_QOS  # the planner's command/profile QoS: reliable KEEP_ALL (ANSWER_QOS is the same profile)
 
 
 def _prebuilt_profile():

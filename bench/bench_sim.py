@@ -6,7 +6,9 @@ a. Fast mode, a 0.1 s stroke at 1 kHz physics (100 ticks per stroke). In process
    (``dynamics.simulate`` per stroke), RigFlight ticks with IdealServo with the rig's previous numpy right-hand side
    and with its scalar one, and the per-call costs that make up a tick. End to end: ``sim_node`` with
    ``time_mode:=fast`` as a child process, N DownstrokeProfiles published at once, timed until N /stroke_result.
-   Goal >= 1000x real time = 10,000 strokes/s.
+   Goal >= 1000x real time = 10,000 strokes/s. Also ``sim_node`` fast mode with no stroke to fly: how fast its /clock
+   runs ahead of the wall clock (sim seconds per wall second, read from /clock over DDS; formerly an assertion in
+   tests/test_sim_node.py, but a rate is a benchmark's figure, not a test's).
 b. Real time at 500 Hz and 1 kHz physics: ``sim_node`` as a child process, its physics timer's callback-to-callback
    wall periods measured inside the node and read from /diagnostics (the node's last 10 s window), next to a plain
    rclpy timer at the same rate in a process of its own, run one after the other in this run. /roll_state arrival
@@ -212,7 +214,12 @@ def bench_fast_node(context, log_dir: Path, n_strokes: int) -> dict:
 
     _, plans = _strokes(n_strokes, seed=2)
     messages = [profile_msg(p, command_id=i + 1, trajectory_rate=1000.0) for i, p in enumerate(plans)]
-    sim = _start_sim(log_dir, "sim-fast", "time_mode:=fast", f"physics_rate:={PHYSICS_RATE}")
+    if n_strokes > 1000:
+        raise ValueError("at most 1000 strokes: the sim queues at most 1000 (max_queued_strokes), newer ones "
+                         "supersede the oldest")
+    # All N published at once are flown, none superseded: the queue holds them all.
+    sim = _start_sim(log_dir, "sim-fast", "time_mode:=fast", f"physics_rate:={PHYSICS_RATE}",
+                     f"max_queued_strokes:={max(1, n_strokes)}")
     node = rclpy.create_node("bench_sim_fast", context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -235,12 +242,46 @@ def bench_fast_node(context, log_dir: Path, n_strokes: int) -> dict:
             executor.spin_once(timeout_sec=0.05)
         if len(arrivals) < n_strokes:
             raise RuntimeError(f"only {len(arrivals)}/{n_strokes} stroke results arrived\n{sim.output()[-2000:]}")
+        not_flown = [(m.command_id, m.status, m.reason) for _, m in arrivals.values() if m.status != "flown"]
+        if not_flown:
+            raise RuntimeError(f"{len(not_flown)} strokes not flown, e.g. {not_flown[:3]}")
         times = np.sort([t for t, _ in arrivals.values()])
         errors = [abs(m.flown_roll - m.predicted_roll) for _, m in arrivals.values()]
         return {"n": n_strokes, "total_s": times[-1] - t0,
                 "rate_all": n_strokes / (times[-1] - t0),
                 "rate_steady": (n_strokes - 1) / (times[-1] - times[0]),
                 "first_s": times[0] - t0, "max_err_deg": math.degrees(max(errors))}
+    finally:
+        node.destroy_node()
+        sim.stop()
+
+
+def bench_fast_clock(context, log_dir: Path, seconds: float) -> dict:
+    """sim_node in fast mode with nothing to fly: sim seconds its /clock advances per wall second, over ``seconds``."""
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+
+    sim = _start_sim(log_dir, "sim-fast-clock", "time_mode:=fast", f"physics_rate:={PHYSICS_RATE}")
+    node = rclpy.create_node("bench_sim_clock", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    clocks: list[tuple[float, float]] = []  # (wall arrival [s], sim time [s])
+    node.create_subscription(Clock, "/clock", lambda m: clocks.append(
+        (time.perf_counter(), m.clock.sec + m.clock.nanosec * 1e-9)), 10)
+    try:
+        deadline = time.monotonic() + 20.0
+        while not clocks and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        if not clocks:
+            raise RuntimeError(f"no /clock from the sim\n{sim.output()[-2000:]}")
+        executor.spin_once(timeout_sec=0.3)  # past start-up
+        first = clocks[-1]
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end:
+            executor.spin_once(timeout_sec=0.02)
+        last = clocks[-1]
+        return {"speedup": (last[1] - first[1]) / (last[0] - first[0]), "wall_s": last[0] - first[0],
+                "sim_s": last[1] - first[1]}
     finally:
         node.destroy_node()
         sim.stop()
@@ -334,6 +375,10 @@ def main(argv: list[str] | None = None) -> int:
                      1e6 / (fast["rate_steady"] * STROKE_DURATION * PHYSICS_RATE),
                      f"{fast['n']} profiles at once; {fast['rate_all']:.1f}/s incl. first "
                      f"({fast['first_s'] * 1e3:.0f} ms); max |flown-pred| {fast['max_err_deg']:.1e} deg"))
+        idle = bench_fast_clock(context, log_dir, seconds=3.0)
+        rows.append(("sim_node fast mode, idle: /clock over DDS", idle["speedup"] / STROKE_DURATION, math.nan,
+                     f"no stroke: /clock ran {idle['sim_s']:.1f} sim s in {idle['wall_s']:.1f} wall s = "
+                     f"{idle['speedup']:.1f}x real time (strokes/s: that / {STROKE_DURATION} s)"))
         print(f"{'what':<58}{'strokes/s':>11}{'x real':>9}{'% goal':>8}{'µs':>9}  note")
         for what, rate, us, note in rows:
             cols = (f"{rate:>11.1f}{rate * STROKE_DURATION:>9.1f}{100 * rate / GOAL_STROKES_PER_S:>7.2f}%"

@@ -1,6 +1,6 @@
 """The driver lifecycle node, configured and activated by the launch system (included by hil/hardware launches).
 
-    ros2 launch rollflap_ros driver.launch.py port:=/dev/ttyACM0 backend:=rig calibration_file:=<yaml>
+    ros2 launch rollflap_ros driver.launch.py port:=/dev/ttyACM0 backend:=rig calibration_file:=<yaml> [namespace:=/rig_a]
 """
 import os
 
@@ -18,7 +18,7 @@ from lifecycle_msgs.msg import Transition
 def generate_launch_description():
     share = os.path.join(get_package_share_directory("rollflap_ros"), "launch")
     driver = LifecycleNode(
-        package="rollflap_ros", executable="driver_node", name="driver", namespace="", output="screen",
+        package="rollflap_ros", executable="driver_node", name="driver", namespace=LaunchConfiguration("namespace"), output="screen",
         parameters=[LaunchConfiguration("params_file"), {
             "port": LaunchConfiguration("port"),
             "backend": LaunchConfiguration("backend"),
@@ -38,6 +38,7 @@ def generate_launch_description():
         DeclareLaunchArgument("baud", default_value="115200", description="baud rate [bit/s]"),
         DeclareLaunchArgument("calibration_file", description="per-servo calibration YAML"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "rollflap.yaml")),
+        DeclareLaunchArgument("namespace", default_value="", description="ROS namespace of this rig, e.g. /rig_a"),
         activate_when_configured,
         driver,
         configure,

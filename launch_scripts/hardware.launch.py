@@ -1,7 +1,7 @@
 """Planner + driver on a real serial port (+ the rig's URDF when robot_state_publisher is installed).
 
     ros2 launch rollflap_ros hardware.launch.py port:=/dev/ttyACM0 backend:=rig \
-        calibration_file:=/path/to/your/calibration.yaml [baud:=1000000]
+        calibration_file:=/path/to/your/calibration.yaml [baud:=1000000] [namespace:=/rig_a] [record:=true record_file:=run.mcap]
 
 Use your own calibration file (see README "Hardware setup"); the package's examples are starting points only.
 """
@@ -9,26 +9,39 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, IncludeLaunchDescription
+from launch.conditions import IfCondition
 from launch.launch_description_sources import PythonLaunchDescriptionSource
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import FindExecutable, LaunchConfiguration
 from launch_ros.actions import Node
 
 
 def generate_launch_description():
     share = os.path.join(get_package_share_directory("rollflap_ros"), "launch")
     params = LaunchConfiguration("params_file")
+    namespace = LaunchConfiguration("namespace")
     return LaunchDescription([
         DeclareLaunchArgument("port", description="serial port of the device, e.g. /dev/ttyACM0"),
         DeclareLaunchArgument("backend", default_value="rig", description="rig | maestro | dynamixel"),
         DeclareLaunchArgument("baud", default_value="115200", description="baud rate [bit/s]"),
         DeclareLaunchArgument("calibration_file", description="per-servo calibration YAML of your prototype"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "rollflap.yaml")),
-        Node(package="rollflap_ros", executable="planner_node", name="planner", parameters=[params],
-             output="screen"),
+        DeclareLaunchArgument("namespace", default_value="", description="ROS namespace of this rig, e.g. /rig_a"),
+        DeclareLaunchArgument("record", default_value="false", choices=["true", "false"],
+                              description="record the rig's topics and its nodes' parameters (rollflap record)"),
+        DeclareLaunchArgument("record_file", default_value="rollflap_run.mcap",
+                              description="MCAP file to record to (relative to where ros2 launch runs; must not exist)"),
+        # ros2 launch sends SIGINT on Ctrl-C and SIGTERM sigterm_timeout later; the recorder writes out in < 3 s.
+        ExecuteProcess(cmd=[FindExecutable(name="rollflap"), "record", "--out", LaunchConfiguration("record_file"),
+                            "--namespace", namespace],
+                       condition=IfCondition(LaunchConfiguration("record")), name="rollflap_record", output="screen",
+                       sigterm_timeout="10"),
+        Node(package="rollflap_ros", executable="planner_node", name="planner", namespace=namespace,
+             parameters=[params], output="screen"),
         IncludeLaunchDescription(
             PythonLaunchDescriptionSource(os.path.join(share, "driver.launch.py")),
             launch_arguments={name: LaunchConfiguration(name) for name in
-                              ("port", "backend", "baud", "calibration_file", "params_file")}.items()),
-        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "rig_description.launch.py"))),
+                              ("port", "backend", "baud", "calibration_file", "params_file", "namespace")}.items()),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "rig_description.launch.py")),
+                                 launch_arguments={"namespace": namespace}.items()),
     ])

@@ -1,6 +1,6 @@
 """Hardware in the loop without hardware: planner + driver against an emulated device on a pty.
 
-    ros2 launch rollflap_ros hil.launch.py [backend:=rig|maestro|dynamixel]
+    ros2 launch rollflap_ros hil.launch.py [backend:=rig|maestro|dynamixel] [namespace:=/rig_a] [record:=true record_file:=run.mcap]
 
 The launch file starts `rollflap emulate --backend <backend> --port <port>` (the emulated rig runs the same roll
 model as the sim), then the driver on that port with the package's example calibration for the backend.
@@ -10,11 +10,10 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, ExecuteProcess, IncludeLaunchDescription, TimerAction
-from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.conditions import IfCondition, UnlessCondition
-from launch.substitutions import FindExecutable, LaunchConfiguration, PathJoinSubstitution, PythonExpression
+from launch.launch_description_sources import PythonLaunchDescriptionSource
+from launch.substitutions import EqualsSubstitution, FindExecutable, LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
-
 
 MODEL_ARGUMENTS = {"c_star": "1.0", "i_star": "0.0", "u_star": "0.0", "stroke_duration": "0.1"}
 
@@ -24,11 +23,12 @@ def generate_launch_description():
     params = LaunchConfiguration("params_file")
     backend = LaunchConfiguration("backend")
     port = LaunchConfiguration("port")
+    namespace = LaunchConfiguration("namespace")
     # The emulated rig runs the roll model: it must fly the model the planner plans with, so both get the same
     # values. The servo-only emulators (maestro, dynamixel) take no model.
     model = {name: LaunchConfiguration(name) for name in MODEL_ARGUMENTS}
     emulate = [FindExecutable(name="rollflap"), "emulate", "--backend", backend, "--", "--port", port]
-    is_rig = PythonExpression(["'", backend, "' == 'rig'"])
+    is_rig = EqualsSubstitution(backend, "rig")
     emulators = [
         ExecuteProcess(cmd=emulate + ["--c-star", model["c_star"], "--i-star", model["i_star"],
                                       "--u-star", model["u_star"], "--stroke-duration", model["stroke_duration"]],
@@ -38,20 +38,34 @@ def generate_launch_description():
     driver = IncludeLaunchDescription(
         PythonLaunchDescriptionSource(os.path.join(share, "driver.launch.py")),
         launch_arguments={
-            "port": port, "backend": backend, "baud": "1000000", "params_file": params,
-            "calibration_file": PathJoinSubstitution([share, "calibration", [backend, ".yaml"]]),
+            "port": port, "backend": backend, "baud": "1000000", "params_file": params, "namespace": namespace,
+            # calibration/<backend>.yaml: a list of substitutions is concatenated (Jazzy's PathJoinSubstitution
+            # takes no nested lists).
+            "calibration_file": [PathJoinSubstitution([share, "calibration", backend]), ".yaml"],
         }.items())
     return LaunchDescription([
-        DeclareLaunchArgument("backend", default_value="rig", description="rig | maestro | dynamixel"),
+        DeclareLaunchArgument("backend", default_value="rig", choices=["rig", "maestro", "dynamixel"],
+                              description="rig | maestro | dynamixel"),
         DeclareLaunchArgument("port", default_value="/tmp/rollflap_ros-hil-tty",
                               description="path of the emulator's pty symlink"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "rollflap.yaml")),
+        DeclareLaunchArgument("namespace", default_value="", description="ROS namespace of this rig, e.g. /rig_a"),
+        DeclareLaunchArgument("record", default_value="false", choices=["true", "false"],
+                              description="record the rig's topics and its nodes' parameters (rollflap record)"),
+        DeclareLaunchArgument("record_file", default_value="rollflap_run.mcap",
+                              description="MCAP file to record to (relative to where ros2 launch runs; must not exist)"),
+        # ros2 launch sends SIGINT on Ctrl-C and SIGTERM sigterm_timeout later; the recorder writes out in < 3 s.
+        ExecuteProcess(cmd=[FindExecutable(name="rollflap"), "record", "--out", LaunchConfiguration("record_file"),
+                            "--namespace", namespace],
+                       condition=IfCondition(LaunchConfiguration("record")), name="rollflap_record", output="screen",
+                       sigterm_timeout="10"),
         *(DeclareLaunchArgument(name, default_value=default,
                                 description=f"model parameter {name} of the planner and the emulated rig")
           for name, default in MODEL_ARGUMENTS.items()),
         *emulators,
-        Node(package="rollflap_ros", executable="planner_node", name="planner", parameters=[params, model],
-             output="screen"),
+        Node(package="rollflap_ros", executable="planner_node", name="planner", namespace=namespace,
+             parameters=[params, model], output="screen"),
         TimerAction(period=1.0, actions=[driver]),  # the emulator's pty exists by then
-        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "rig_description.launch.py"))),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "rig_description.launch.py")),
+                                 launch_arguments={"namespace": namespace}.items()),
     ])

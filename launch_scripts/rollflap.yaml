@@ -1,16 +1,21 @@
 # Parameters of the rollflap_ros nodes (SI units, radians). Used by sim.launch.py, hil.launch.py and
 # hardware.launch.py; `ros2 run rollflap_ros <node> --ros-args --params-file <this file>` works too.
-# The model parameters sit under /** so that the planner and the rig it plans for always agree.
+#
+# Everything sits under /** (every node): the model parameters so that the planner and the rig it plans for always
+# agree, and each node's own parameters because a node ignores the ones it does not declare. No entry names a node:
+# in ROS 2 an entry for a node's full name beats a /** one wherever it is given, so a node-specific entry here would
+# beat a user's `-p name:=value` or launch argument (both are /** overrides), and would not match a node started in
+# a namespace (/rig_a/planner). A later /** value wins over an earlier one, so whatever you pass after this file wins.
 /**:
   ros__parameters:
+    # model (planner and sim)
     c_star: 1.0            # aerodynamic parameter C* [-]
     i_star: 0.0            # relative wing inertia I* [-]
     u_star: 0.0            # forward-speed parameter U = V_inf t_f / s at stroke_duration [-]
     stroke_duration: 0.1   # default down-stroke duration t_f [s]
     profile: triangular    # triangular | smooth
 
-planner:
-  ros__parameters:
+    # planner
     max_sweep: 2.792526803190927     # 160 deg [rad]
     peak_time_min: 0.05              # peak times in [0.05, 0.95] of the stroke [-]
     max_wing_speed: 0.0              # [rad/s], 0 = no limit
@@ -20,8 +25,7 @@ planner:
     widen: true                      # raise the mean sweep up to max_sweep when a request needs it
     trajectory_rate: 500.0           # [Hz]
 
-sim:
-  ros__parameters:
+    # sim
     physics_rate: 1000.0     # [Hz]
     publish_rate: 500.0      # [Hz]
     time_mode: realtime      # realtime | fast (publishes /clock)
@@ -35,3 +39,4 @@ sim:
     roll_noise_stddev: 0.0   # [rad]
     roll_bias: 0.0           # [rad]
     noise_seed: 0
+    max_queued_strokes: 10   # most strokes waiting behind the flying one (start-up only)

@@ -19,6 +19,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--timeout", type=float, default=10.0, help="how long to wait for the planner [s]")
     parser.add_argument("--rig-timeout", type=float, default=2.0,
                         help="how long to wait for a sim or driver to fly the stroke [s]; 0 = plan only")
+    parser.add_argument("--namespace", default="/",
+                        help="ROS namespace of the rig's planner and sim or driver, e.g. /rig_a (default: the root)")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")
     parser.set_defaults(func=run)
 
@@ -29,10 +31,12 @@ def run(args: argparse.Namespace) -> int:
     from rollflap_ros.commander import Commander
 
     rclpy.init()
-    commander = Commander()
+    commander = Commander(namespace=args.namespace)
     try:
         if not commander.wait_for_planner(timeout=args.timeout):
-            print("no planner is subscribed to /roll_command (is planner_node running, in this ROS_DOMAIN_ID?)")
+            topic = f"{args.namespace.rstrip('/')}/roll_command"
+            print(f"no planner is subscribed to {topic} (is planner_node running, in this ROS_DOMAIN_ID and "
+                  f"namespace?)")
             return 2
         # A rig (sim or driver) is optional: without one the command is only planned.
         if commander.wait_for_rig(timeout=args.rig_timeout):

@@ -33,23 +33,27 @@ class Commander(Node):
 
     def __init__(self, *, record_states: bool = False, **kwargs) -> None:
         super().__init__("rollflap_commander", **kwargs)
-        self._commands = self.create_publisher(RollCommand, "/roll_command", RELIABLE_QOS)
+        self._commands = self.create_publisher(RollCommand, "roll_command", RELIABLE_QOS)
         self._sent: dict[int, tuple[Exchange, float]] = {}
         self.states: list[tuple[float, RollState]] = []
-        self.create_subscription(DownstrokeProfile, "/downstroke_profile", self._on_profile, RELIABLE_QOS)
-        self.create_subscription(StrokeResult, "/stroke_result", self._on_result, RELIABLE_QOS)
+        self.create_subscription(DownstrokeProfile, "downstroke_profile", self._on_profile, RELIABLE_QOS)
+        self.create_subscription(StrokeResult, "stroke_result", self._on_result, RELIABLE_QOS)
         if record_states:
-            self.create_subscription(RollState, "/roll_state", self._on_state, qos_profile_sensor_data)
+            self.create_subscription(RollState, "roll_state", self._on_state, qos_profile_sensor_data)
         self._next_id = int(time.time()) % 1_000_000 * 1000  # ids unlikely to repeat across runs
 
     def wait_for_planner(self, *, timeout: float) -> bool:
-        """Spin until the planner subscribes to /roll_command."""
-        return self._spin_until(lambda: self._commands.get_subscription_count() > 0, timeout)
+        """Spin until the planner subscribes to roll_command (and publishes downstroke_profile)."""
+        # A recorder subscribes to roll_command too; only the planner also publishes downstroke_profile.
+        prefix = self.get_namespace().rstrip("/")
+        return self._spin_until(lambda: self._commands.get_subscription_count() > 0
+                                and self.count_publishers(f"{prefix}/downstroke_profile") >= 1, timeout)
 
     def wait_for_rig(self, *, timeout: float) -> bool:
         """Spin until a rig (sim or driver) listens to /downstroke_profile and publishes /stroke_result."""
-        return self._spin_until(lambda: self.count_subscribers("/downstroke_profile") >= 2
-                                and self.count_publishers("/stroke_result") >= 1, timeout)
+        prefix = self.get_namespace().rstrip("/")
+        return self._spin_until(lambda: self.count_subscribers(f"{prefix}/downstroke_profile") >= 2
+                                and self.count_publishers(f"{prefix}/stroke_result") >= 1, timeout)
 
     def send(self, *, roll: float, stroke_duration: float = 0.0, fly_timeout: float = 5.0,
              plan_timeout: float = 5.0) -> Exchange:

@@ -1,21 +1,32 @@
 """driver_node (node name ``driver``): a lifecycle node that streams wing setpoints over serial to the prototype.
 
-configure opens ``port`` and checks the device, activate starts streaming, deactivate holds the safe pose, cleanup
-closes the port. While active it streams, at ``stream_rate``, setpoints sampled from the latest
-``/downstroke_profile`` (or ``/wing_commands`` passed through), and publishes ``/roll_state`` (source "hardware")
-and ``/joint_states`` from the device's telemetry, a StrokeResult per stroke on ``/stroke_result``, and
-``/diagnostics``. ``~/estop`` (std_srvs/Trigger) cuts the servos until the node is re-activated.
+configure opens ``port`` and checks the device, activate starts streaming, deactivate parks the wings at the safe
+pose, cleanup closes the port. While active it streams, at ``stream_rate``, setpoints sampled from the latest
+``downstroke_profile`` (or ``wing_commands`` passed through), and publishes ``roll_state`` (source "hardware")
+and ``joint_states`` from the device's telemetry, one StrokeResult per profile with a stroke on ``stroke_result``
+(flown, interrupted or refused), and ``/diagnostics``. ``~/estop`` (std_srvs/Trigger) cuts the servos until the node
+is re-activated. On SIGINT/SIGTERM (:func:`rollflap_ros.node_main.spin_node` calls :meth:`DriverNode.begin_exit`) it
+deactivates, parks the wings and shuts down through its lifecycle.
+
+Publishers exist from configure to cleanup: ``roll_state`` and ``joint_states`` are lifecycle publishers, silent
+while inactive; ``stroke_result`` and ``/diagnostics`` also publish while inactive (a refusal is the answer to a
+command; the link and e-stop state matter most then). The subscriptions exist from the start (see ``__init__``).
+Names are relative (``-r __ns:=/rig_a`` moves them), except ``/diagnostics``.
+
 The protocols, the one setpoint limit check and reconnecting live in :mod:`rollflap_ros.hardware`; what each
-stream tick sends, the stroke bookkeeping and the stream statistics in :mod:`rollflap_ros.hardware.streamer`.
+stream tick sends, what becomes of each stroke and the stream statistics in :mod:`rollflap_ros.hardware.streamer`.
+This module only wires them to ROS.
 """
 from __future__ import annotations
 
 import math
 import sys
 import time
+from typing import Callable
 
 import serial
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
@@ -28,17 +39,17 @@ from rollflap_ros.hardware.calibration import BACKENDS, load_calibration
 from rollflap_ros.hardware.dynamixel_backend import DynamixelBackend
 from rollflap_ros.hardware.maestro_backend import MaestroBackend
 from rollflap_ros.hardware.rig_backend import RigBackend
-from rollflap_ros.hardware.serial_link import LinkState
+from rollflap_ros.hardware.serial_link import LinkState, check_port
 from rollflap_ros.hardware.stroke_player import StrokePlayer
 from rollflap_ros.hardware.streamer import SetpointStreamer
-from rollflap_ros.messages import RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, ticket_from_msg
-from rollflap_ros.model.flight import StrokeOutcome
-from rollflap_ros.node_main import spin_node
+from rollflap_ros.messages import RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, refused_msg, result_msg, ticket_from_msg
+from rollflap_ros.model.flight import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome
+from rollflap_ros.node_main import EXIT_GRACE, spin_node
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from rollflap_ros.ros_params import ParamSpec, check_choices
 
 DRIVER_PARAMS = (
-    ParamSpec("port", "", "serial port of the device (e.g. /dev/ttyACM0, or an emulator's pty)"),
+    ParamSpec("port", "", "device path of the serial port (e.g. /dev/ttyACM0, or an emulator's pty); URLs are refused"),
     ParamSpec("baud", 115200, "serial baud rate", "bit/s", 1200, 4_000_000),
     ParamSpec("backend", "rig", "servo controller protocol", choices=BACKENDS),
     ParamSpec("calibration_file", "", "per-servo calibration YAML (device units, limits, speed limit, safe pose)"),
@@ -46,7 +57,8 @@ DRIVER_PARAMS = (
     ParamSpec("watchdog_timeout", 0.2, "no fresh setpoints for this long sends the safe pose", "s", 0.005, 10.0),
     ParamSpec("settle_time", 0.2, "wings rest at the stroke-start pose this long before a stroke", "s",
               0.001, 5.0),
-    ParamSpec("preposition_speed", 1.0, "wing speed on the way back to the stroke-start pose", "rad/s", 0.01, 100.0),
+    ParamSpec("preposition_speed", 1.0, "wing speed on the way back to the stroke-start pose, and when parking at "
+              "the safe pose (deactivate, cleanup, shutdown)", "rad/s", 0.01, 100.0),
     ParamSpec("handshake_timeout", 0.5, "longest wait for the device's handshake answer", "s", 0.01, 10.0),
     ParamSpec("silence_timeout", 0.3, "no byte from the device for this long reports it silent", "s", 0.01, 10.0),
     ParamSpec("telemetry_rate", 500, "telemetry rate asked of the rig microcontroller (backend rig)", "Hz",
@@ -58,6 +70,17 @@ DRIVER_PARAMS = (
 DYNAMIXEL_BAUDS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
 BACKEND_CLASSES: dict[str, type[ServoBackend]] = {"maestro": MaestroBackend, "dynamixel": DynamixelBackend,
                                                   "rig": RigBackend}
+# Longest parking after SIGINT/SIGTERM [s]: the wings park at preposition_speed, faster if that would not reach the
+# safe pose in time (never above the calibrated speed limit), so that node_main's grace period ends with them parked.
+EXIT_PARK_TIME = 0.6 * EXIT_GRACE
+# Longest blocking park in cleanup or shutdown when the timer's parking has not finished yet [s].
+CLOSE_PARK_TIMEOUT = 3.0
+
+
+def bus_watchdog_for(*, stream_rate: float) -> float:
+    """The Dynamixel Bus Watchdog the driver sets [s] for a stream rate [Hz]: 0.5 s, or 4 stream periods if longer
+    (the driver sends a packet every period, or every 50 ms keep-alive when idle), at most 2.54 s (127 x 20 ms)."""
+    return min(2.54, max(0.5, 4.0 / stream_rate))
 
 
 def backend_from(values: dict) -> ServoBackend:
@@ -67,6 +90,7 @@ def backend_from(values: dict) -> ServoBackend:
         raise ValueError(problem)
     if not values["port"]:
         raise ValueError("port is empty: set it to the device's serial port")
+    check_port(values["port"])
     if values["backend"] == "dynamixel" and values["baud"] not in DYNAMIXEL_BAUDS:
         raise ValueError(f"baud {values['baud']} is not a Dynamixel X-series rate {DYNAMIXEL_BAUDS}")
     if not values["calibration_file"]:
@@ -76,6 +100,8 @@ def backend_from(values: dict) -> ServoBackend:
                   silence_timeout=values["silence_timeout"])
     if values["backend"] == "rig":
         kwargs["telemetry_rate_hz"] = values["telemetry_rate"]
+    if values["backend"] == "dynamixel":
+        kwargs["bus_watchdog"] = bus_watchdog_for(stream_rate=values["stream_rate"])
     return BACKEND_CLASSES[values["backend"]](**kwargs)
 
 
@@ -92,16 +118,32 @@ class DriverNode(LifecycleNode):
             except ParameterException as error:
                 self._param_problems.append(f"parameter {spec.name}: {error}")
                 self.declare_parameter(spec.name, spec.default, spec.descriptor(), ignore_override=True)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self._streamer: SetpointStreamer | None = None
         self._values: dict = {}
-        self._owned_timers = []
-        self._roll_state = self.create_publisher(RollState, "/roll_state", qos_profile_sensor_data)
-        self._joint_states = self.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
-        self._results = self.create_publisher(StrokeResult, "/stroke_result", RELIABLE_QOS)
-        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(DownstrokeProfile, "/downstroke_profile", self._on_profile, RELIABLE_QOS)
-        self.create_subscription(JointState, "/wing_commands", self._on_wing_commands, 10)
+        self._owned_timers: list = []
+        self._owned_publishers: list = []
+        self._roll_state = self._joint_states = self._results = self._diagnostics = None
+        self._counts = dict(strokes_flown=0, strokes_interrupted=0, profiles_refused=0, profiles_without_stroke=0,
+                            malformed_wing_commands=0)
+        self._exiting = False
+        self._finalized = False
         self.create_service(Trigger, "~/estop", self._on_estop)
+        # Subscribed from the start, not at configure: a subscription made at configure may not be matched yet by a
+        # planner's publisher when the first profile comes right after activate, and a reliable volatile profile
+        # sent before the match is lost. Until configure, a profile is refused (counted, logged: nothing publishes).
+        self._profile_subscription = self.create_subscription(DownstrokeProfile, "downstroke_profile",
+                                                              self._on_profile, RELIABLE_QOS)
+        self.create_subscription(JointState, "wing_commands", self._on_wing_commands, 10)
+
+    # --- parameters
+    def _on_set_parameters(self, changes: list) -> SetParametersResult:
+        # Every driver parameter is read at configure: while configured a change would silently not apply.
+        ours = [p.name for p in changes if p.name in {spec.name for spec in DRIVER_PARAMS}]
+        if ours and self._streamer is not None:
+            return SetParametersResult(successful=False, reason=(
+                f"{ours[0]} is read at configure: deactivate and clean up the driver, set it, then configure"))
+        return SetParametersResult(successful=True)
 
     # --- lifecycle
     def on_configure(self, state: State) -> TransitionCallbackReturn:
@@ -113,15 +155,23 @@ class DriverNode(LifecycleNode):
             player = StrokePlayer(watchdog_timeout=values["watchdog_timeout"], settle_time=values["settle_time"],
                                   preposition_speed=values["preposition_speed"])
             streamer = SetpointStreamer(backend=backend, player=player, period=1.0 / values["stream_rate"],
-                                        result_delay=values["result_delay"])
+                                        result_delay=values["result_delay"], park_speed=values["preposition_speed"])
             backend.open(port=values["port"], baud=values["baud"])
         except (ValueError, OSError, serial.SerialException, DeviceError) as error:
             self.get_logger().error(f"configure failed: {error}")
             return TransitionCallbackReturn.FAILURE
         self._streamer, self._values = streamer, values
+        self._roll_state = self.create_lifecycle_publisher(RollState, "roll_state", qos_profile_sensor_data)
+        self._joint_states = self.create_lifecycle_publisher(JointState, "joint_states", qos_profile_sensor_data)
+        self._results = self.create_publisher(StrokeResult, "stroke_result", RELIABLE_QOS)
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._owned_publishers = [self._roll_state, self._joint_states, self._results, self._diagnostics]
         self._owned_timers = [self.create_timer(1.0 / values["stream_rate"], self._on_stream_tick),
                               self.create_timer(1.0, self._publish_diagnostics)]
         self.get_logger().info(f"configured: {values['backend']} on {values['port']} at {values['baud']} baud")
+        if isinstance(backend, DynamixelBackend) and not backend.bus_watchdog_units:
+            self.get_logger().warning("the servos refused a Bus Watchdog (firmware before v38?): if this host dies "
+                                      "they hold their last goal")
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
@@ -133,52 +183,118 @@ class DriverNode(LifecycleNode):
         return super().on_activate(state)
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        self._streamer.deactivate()  # the stream timer ramps the wings to the safe pose, at the speed limit
+        # The stream timer parks the wings at the safe pose at preposition_speed (at the speed limit at most).
+        if self._exiting:
+            outcomes = self._streamer.deactivate(reason="driver shutting down", park_speed=self._exit_park_speed())
+        else:
+            outcomes = self._streamer.deactivate()
+        self._publish_results(outcomes)
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: State) -> TransitionCallbackReturn:
-        self._release(safe_pose=False)
+        self._release()
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state: State) -> TransitionCallbackReturn:
-        self._release(safe_pose=True)
+        self._release()
+        self._finalized = True
         return TransitionCallbackReturn.SUCCESS
 
-    def _release(self, *, safe_pose: bool) -> None:
+    def _release(self) -> None:
+        """Park the wings if they are not parked yet (blocking, at most CLOSE_PARK_TIMEOUT), close the port, and
+        destroy the timers and publishers configure made."""
         for timer in self._owned_timers:
             self.destroy_timer(timer)
         self._owned_timers = []
         if self._streamer is not None:
-            self._streamer.close(safe_pose=safe_pose)
+            self._publish_results(self._streamer.close(safe_pose=True, timeout=CLOSE_PARK_TIMEOUT))
         self._streamer = None
+        for publisher in self._owned_publishers:
+            if publisher in (self._roll_state, self._joint_states):
+                self.destroy_lifecycle_publisher(publisher)
+            else:
+                self.destroy_publisher(publisher)
+        self._owned_publishers = []
+        self._roll_state = self._joint_states = self._results = self._diagnostics = None
+
+    # --- exit (SIGINT / SIGTERM through node_main)
+    def begin_exit(self) -> Callable[[], bool]:
+        """Start the wind-down: deactivate (the stream timer parks the wings), then, once parked, shut down through
+        the lifecycle (the port is closed). Returns a predicate that is true once the node may be destroyed."""
+        self._exiting = True
+        if self._streamer is not None and self._streamer.active:
+            self.trigger_deactivate()
+
+        def done() -> bool:
+            streamer = self._streamer
+            if streamer is not None and streamer.parking and streamer.can_move:
+                return False  # still parking (an e-stop or a lost link ends it: nothing can move then)
+            if not self._finalized:
+                self.trigger_shutdown()
+            return True
+
+        return done
+
+    def _exit_park_speed(self) -> float:
+        backend = self._streamer.backend
+        distance = max(abs(q - s) for q, s in zip(backend.limiter.last, backend.calibration.safe_pose))
+        return max(self._values["preposition_speed"], distance / EXIT_PARK_TIME)
+
+    def destroy_node(self) -> None:
+        if self._streamer is not None:  # node_main's grace ran out before the shutdown transition
+            self.get_logger().warning("destroyed before the wings were parked: port closed where they are")
+            self._streamer.close(safe_pose=False)
+            self._streamer = None
+        super().destroy_node()
 
     # --- inputs
     def _on_profile(self, msg: DownstrokeProfile) -> None:
-        if self._streamer is None or not self._streamer.active:
-            self.get_logger().warn(f"profile {msg.command_id} ignored: driver not active")
+        streamer = self._streamer
+        if streamer is None:
+            self._refuse(msg, "driver not configured")
             return
         try:
             ticket = ticket_from_msg(msg)
         except ValueError as error:
-            self.get_logger().warn(f"profile {msg.command_id} rejected: {error}")
+            self._refuse(msg, f"invalid profile: {error}")
             return
-        if ticket is not None:
-            self._streamer.play(ticket, now=time.monotonic())
+        if ticket is None:
+            self._counts["profiles_without_stroke"] += 1
+            self.get_logger().info(f"profile {msg.command_id} has no stroke to fly ({msg.reason})",
+                                   throttle_duration_sec=1.0)
+            return
+        if not streamer.play(ticket, now=time.monotonic()):
+            self._refuse(msg, "driver not active")
+
+    def _refuse(self, msg: DownstrokeProfile, reason: str) -> None:
+        self._counts["profiles_refused"] += 1
+        self.get_logger().warning(f"profile {msg.command_id} refused: {reason}", throttle_duration_sec=1.0)
+        if self._results is None:
+            return  # unconfigured: no publisher (counted, and reported in /diagnostics once configured)
+        self._send_result(refused_msg(msg, reason=reason, servo_model="hardware"))
 
     def _on_wing_commands(self, msg: JointState) -> None:
-        positions = dict(zip(msg.name, msg.position))
-        if self._streamer is not None and all(name in positions for name in WING_JOINTS):
-            self._streamer.stream(right=positions[WING_JOINTS[0]], left=positions[WING_JOINTS[1]],
-                                  now=time.monotonic())
+        streamer = self._streamer
+        if streamer is None:
+            return
+        names, positions = list(msg.name), list(msg.position)
+        if len(positions) != len(names) or not all(name in names for name in WING_JOINTS):
+            self._counts["malformed_wing_commands"] += 1
+            self.get_logger().warning(f"wing_commands needs one position for each of {WING_JOINTS}, got names "
+                                      f"{names[:4]} and {len(positions)} positions", throttle_duration_sec=1.0)
+            return
+        by_name = dict(zip(names, positions))
+        streamer.stream(right=by_name[WING_JOINTS[0]], left=by_name[WING_JOINTS[1]], now=time.monotonic())
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self._streamer is None:
             response.success, response.message = False, "not configured: no device to stop"
             return response
-        self._streamer.estop()
+        outcomes = self._streamer.estop()
         response.success = True
         response.message = "servos cut; deactivate and activate the driver to resume"
-        self.get_logger().warn("E-STOP")
+        self.get_logger().warning("E-STOP")
+        self._publish_results(outcomes)
         return response
 
     # --- outputs
@@ -188,10 +304,9 @@ class DriverNode(LifecycleNode):
         except Exception as error:  # noqa: BLE001 - never a crash: report, keep the timer alive
             self.get_logger().error(f"stream tick failed: {error!r}", throttle_duration_sec=1.0)
             return
-        if report.telemetry is not None:
+        if report.telemetry is not None and self._streamer.active:
             self._publish_telemetry(report.telemetry)
-        for outcome in report.results:
-            self._publish_result(outcome)
+        self._publish_results(report.results)
 
     def _publish_telemetry(self, telemetry: Telemetry) -> None:
         stamp = self.get_clock().now().to_msg()
@@ -210,16 +325,30 @@ class DriverNode(LifecycleNode):
         joints.header.stamp = stamp
         self._joint_states.publish(joints)
 
-    def _publish_result(self, outcome: StrokeOutcome) -> None:
-        ticket = outcome.ticket
-        msg = StrokeResult(command_id=ticket.command_id, requested_roll=ticket.requested_roll,
-                           predicted_roll=ticket.predicted_roll, flown_roll=outcome.flown_roll,
-                           roll_error=outcome.roll_error, final_roll_rate=outcome.final_roll_rate,
-                           max_wing_tracking_error=outcome.max_wing_tracking_error, servo_model="hardware",
-                           setpoints_rejected=outcome.setpoints_rejected, setpoints_clamped=outcome.setpoints_clamped,
-                           setpoints_rate_limited=outcome.setpoints_rate_limited)
+    def _publish_results(self, outcomes: tuple[StrokeOutcome, ...]) -> None:
+        for outcome in outcomes:
+            key = {FLOWN: "strokes_flown", INTERRUPTED: "strokes_interrupted", REFUSED: "profiles_refused"}
+            if outcome.status in key:
+                self._counts[key[outcome.status]] += 1
+            if outcome.status != FLOWN:
+                self.get_logger().warning(f"stroke {outcome.ticket.command_id} {outcome.status}: {outcome.reason}",
+                                          throttle_duration_sec=1.0)
+            if self._results is None:
+                continue
+            self._send_result(result_msg(outcome, servo_model="hardware"))
+
+    def _send_result(self, msg) -> None:
+        """Publish one StrokeResult, stamped now (the only place that does)."""
         msg.header.stamp = self.get_clock().now().to_msg()
-        self._results.publish(msg)
+        try:
+            self._results.publish(msg)
+        except Exception as error:  # noqa: BLE001 - a KEEP_ALL reader that takes nothing: the write timed out
+            self.get_logger().warning(f"result of command {msg.command_id} not published: {error}",
+                                      throttle_duration_sec=5.0)
+
+    def _profile_publishers(self) -> int:
+        count = getattr(self._profile_subscription, "get_publisher_count", None)  # rclpy >= Jazzy
+        return count() if count is not None else self.count_publishers(self._profile_subscription.topic_name)
 
     def _publish_diagnostics(self) -> None:
         streamer = self._streamer
@@ -234,8 +363,12 @@ class DriverNode(LifecycleNode):
             level, message = DiagnosticStatus.ERROR, "device silent"
         elif backend.estopped:
             level, message = DiagnosticStatus.WARN, "e-stop latched"
+        elif streamer.active:
+            level, message = DiagnosticStatus.OK, "streaming"
         else:
-            level, message = DiagnosticStatus.OK, "streaming" if streamer.active else "connected, inactive"
+            level, message = DiagnosticStatus.OK, "parking" if streamer.parking else "connected, inactive"
+        counts = dict(self._counts)
+        malformed = counts.pop("malformed_wing_commands")
         values = {**{k: getattr(stats, k) for k in stats.__dataclass_fields__},
                   "achieved_rate_hz": f"{stream.achieved_rate_hz:.1f}",
                   "period_jitter_p99_s": f"{stream.period_jitter_p99_s:.6f}",
@@ -243,7 +376,19 @@ class DriverNode(LifecycleNode):
                   "profile_latency_max_s": f"{stream.profile_latency_max_s:.6f}",
                   "link_down": stats.link_state != LinkState.CONNECTED.value,
                   "feedback": "measured" if backend.provides_feedback else "commanded",
-                  "phase": streamer.phase.value}
+                  "phase": streamer.phase.value,
+                  "active": streamer.active,
+                  "device_session": backend.session,
+                  # Publishers of downstroke_profile matched to this driver (a planner, a test client): 0 means no
+                  # profile can arrive.
+                  "profile_publishers": self._profile_publishers(),
+                  # As the sim counts them: streamed pairs with a NaN/inf angle, and wing_commands messages without a
+                  # position for each wing joint.
+                  "setpoints_rejected": streamer.inputs_rejected + malformed,
+                  **counts}
+        if isinstance(backend, DynamixelBackend):
+            values["bus_watchdog_s"] = f"{backend.bus_watchdog_units * 0.02:.2f}"
+            values["pause_rehandshakes"] = backend.pause_rehandshakes
         status = DiagnosticStatus(level=level, name="rollflap_ros: driver", message=message,
                                   hardware_id=f"{self._values['backend']}@{self._values['port']}",
                                   values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])

@@ -5,18 +5,21 @@ import math
 
 import numpy as np
 from builtin_interfaces.msg import Duration
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from rollflap_ros.model.flight import StrokeTicket
+from rollflap_ros.model.flight import REFUSED, StrokeOutcome, StrokeTicket
 from rollflap_ros.model.stroke import Stroke
-from rollflap_ros.msg import DownstrokeProfile
+from rollflap_ros.msg import DownstrokeProfile, StrokeResult
 
 WING_JOINTS = ("right_wing_flap", "left_wing_flap")
 ROLL_JOINT = "body_roll"
 
-# Commands, profiles and results are never dropped: reliable and deep enough for a 1 kHz burst.
-RELIABLE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+# Commands, profiles and results are never dropped: reliable and KEEP_ALL. A KEEP_ALL reader that is full makes a
+# reliable writer wait (DDS flow control) instead of overwriting, so nothing is lost between KEEP_ALL ends: a flood
+# slows its publisher down. A KEEP_LAST publisher can still overwrite its own unsent messages; the planner's reader
+# reports those as lost (counted on /diagnostics). A writer whose reader takes nothing times out: the nodes catch it.
+RELIABLE_QOS = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def duration_msg(seconds: float) -> Duration:
@@ -51,10 +54,15 @@ def profile_msg(plan, *, command_id: int, trajectory_rate: float) -> DownstrokeP
     return msg
 
 
+def carries_no_stroke(msg: DownstrokeProfile) -> bool:
+    """Whether ``msg`` is an answer without a stroke: infeasible with both sweeps NaN (a request the planner could
+    not plan). Such a profile is nothing to fly and gets no StrokeResult; any other profile is a stroke or refused."""
+    return not msg.feasible and math.isnan(msg.sweep_right) and math.isnan(msg.sweep_left)
+
+
 def has_stroke(msg: DownstrokeProfile) -> bool:
     """Whether the profile carries a stroke to fly (feasible, or the nearest reachable one)."""
-    values = (msg.sweep_right, msg.sweep_left, msg.peak_time_right, msg.peak_time_left, msg.stroke_duration)
-    return all(math.isfinite(v) for v in values) and msg.stroke_duration > 0.0
+    return not carries_no_stroke(msg)
 
 
 def stroke_from_msg(msg: DownstrokeProfile) -> Stroke:
@@ -63,16 +71,43 @@ def stroke_from_msg(msg: DownstrokeProfile) -> Stroke:
                   peak_right=msg.peak_time_right, peak_left=msg.peak_time_left, duration=msg.stroke_duration)
 
 
-
 def ticket_from_msg(msg: DownstrokeProfile) -> StrokeTicket | None:
-    """What a rig (sim or driver) flies for a DownstrokeProfile: None if it carries no stroke.
+    """What a rig (sim or driver) flies for a DownstrokeProfile: None if it is an answer without a stroke.
+
+    The one rule of both rigs: a profile :func:`carries_no_stroke` is counted, not answered; every other profile is
+    flown, or refused with the ValueError's reason.
 
     Raises
     ------
     ValueError
-        The profile claims a stroke, but its sweeps, peak times or duration are out of range.
+        The profile claims a stroke, but a sweep, peak time, duration or the profile family is out of range (the
+        message names the field).
     """
-    if not has_stroke(msg):
+    if carries_no_stroke(msg):
         return None
     return StrokeTicket(stroke=stroke_from_msg(msg), command_id=msg.command_id, requested_roll=msg.requested_roll,
                         predicted_roll=msg.predicted_roll)
+
+
+def result_msg(outcome: StrokeOutcome, *, servo_model: str) -> StrokeResult:
+    """The StrokeResult for one stroke's outcome, whichever rig (sim or driver) flew it; header left to the caller."""
+    ticket = outcome.ticket
+    return StrokeResult(command_id=ticket.command_id, status=outcome.status, reason=outcome.reason,
+                        requested_roll=ticket.requested_roll, predicted_roll=ticket.predicted_roll,
+                        flown_roll=outcome.flown_roll, roll_error=outcome.roll_error,
+                        final_roll_rate=outcome.final_roll_rate,
+                        max_wing_tracking_error=outcome.max_wing_tracking_error, servo_model=servo_model,
+                        setpoints_rejected=outcome.setpoints_rejected, setpoints_clamped=outcome.setpoints_clamped,
+                        setpoints_rate_limited=outcome.setpoints_rate_limited)
+
+
+def refused_msg(profile: DownstrokeProfile, *, reason: str, servo_model: str) -> StrokeResult:
+    """The StrokeResult a rig publishes for a profile it will not fly (status "refused", roll fields NaN)."""
+    return StrokeResult(command_id=profile.command_id, status=REFUSED, reason=reason,
+                        requested_roll=profile.requested_roll, predicted_roll=profile.predicted_roll,
+                        flown_roll=math.nan, roll_error=math.nan, final_roll_rate=math.nan,
+                        max_wing_tracking_error=math.nan, servo_model=servo_model)
+
+
+# The planner's names for it: /roll_command read, /downstroke_profile written, /plan_roll served.
+COMMAND_QOS = ANSWER_QOS = PLAN_SERVICE_QOS = RELIABLE_QOS

@@ -5,17 +5,34 @@ and then drops messages.
 """
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
 from pathlib import Path
 
 
+def package_prefix() -> Path:
+    """The install prefix of rollflap_ros, found as `ros2 run` finds it: through the ament index.
+
+    On a plain machine without ``AMENT_PREFIX_PATH`` (the venv's Python run directly) it is the venv, ``sys.prefix``.
+    """
+    if os.environ.get("AMENT_PREFIX_PATH"):
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+        try:
+            return Path(get_package_prefix("rollflap_ros"))
+        except PackageNotFoundError:
+            pass
+    return Path(sys.prefix)
+
+
 def installed_executable(name: str) -> str:
     """Path of a node executable as installed for `ros2 run rollflap_ros <name>` (``<prefix>/lib/rollflap_ros/``)."""
-    path = Path(sys.prefix) / "lib" / "rollflap_ros" / name
+    path = package_prefix() / "lib" / "rollflap_ros" / name
     if not path.exists():
-        raise FileNotFoundError(f"{path} is not installed: run `make interfaces` (or `make test`) first")
+        raise FileNotFoundError(f"{path} is not installed: run `make interfaces` (or `make test`, or `colcon build` "
+                                f"and source the workspace) first")
     return str(path)
 
 

@@ -13,6 +13,8 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
+from rollflap_ros.model.stroke import STROKE_DURATION_RANGE
+
 
 @dataclass(frozen=True)
 class ParamSpec:
@@ -25,12 +27,14 @@ class ParamSpec:
     low: float | None = None
     high: float | None = None
     choices: tuple[str, ...] = ()
+    read_only: bool = False
 
     def descriptor(self) -> ParameterDescriptor:
         text = f"{self.description} [{self.unit}]" if self.unit else self.description
         if self.choices:
             text += f" (one of: {', '.join(self.choices)})"
         descriptor = ParameterDescriptor(name=self.name, description=text)
+        descriptor.read_only = self.read_only
         if self.low is not None and isinstance(self.default, float):
             descriptor.floating_point_range = [FloatingPointRange(from_value=self.low, to_value=self.high)]
         elif self.low is not None and isinstance(self.default, int) and not isinstance(self.default, bool):
@@ -43,7 +47,7 @@ MODEL_PARAMS = (
     ParamSpec("i_star", 0.0, "relative wing inertia I* = I_w / I_b (per wing)", "-", 0.0, 10.0),
     ParamSpec("u_star", 0.0, "forward-speed parameter U = V_inf t_f / s at stroke_duration", "-", 0.0, 50.0),
     ParamSpec("stroke_duration", 0.1, "default down-stroke duration t_f, and the one u_star is given at", "s",
-              0.005, 10.0),
+              *STROKE_DURATION_RANGE),
     ParamSpec("profile", "triangular", "wing kinematics family", choices=("triangular", "smooth")),
 )
 

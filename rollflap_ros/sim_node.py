@@ -1,30 +1,49 @@
 """sim_node (node name ``sim``): the single-DOF roll rig in software.
 
-Flies each DownstrokeProfile from ``/downstroke_profile`` (one trial each, in order) and streamed wing setpoints
-from ``/wing_commands`` (sensor_msgs/JointState) through a servo model and the roll model; publishes
-``/roll_state`` (RollState, source "sim") and ``/joint_states`` at ``publish_rate`` with sensor-data QoS, a
-StrokeResult on ``/stroke_result`` per stroke, and ``/diagnostics``. ``~/reset`` (std_srvs/Trigger) puts the rig
-back at rest. ``time_mode`` "realtime" follows the wall clock; "fast" runs as fast as it can and publishes
-``/clock``. The physics is :class:`rollflap_ros.model.flight.RigFlight`; this module only wires it to ROS.
+Flies each DownstrokeProfile from ``downstroke_profile`` (one trial each, in order) and streamed wing setpoints
+from ``wing_commands`` (sensor_msgs/JointState) through a servo model and the roll model; publishes
+``roll_state`` (RollState, source "sim") and ``joint_states`` at ``publish_rate`` with sensor-data QoS, one
+StrokeResult on ``stroke_result`` per profile that carries a stroke, and ``/diagnostics``. ``~/reset``
+(std_srvs/Trigger) puts the rig back at rest. ``time_mode`` "realtime" follows the wall clock; "fast" runs as fast as
+it can and publishes ``/clock``. Topic names are relative (``-r __ns:=/rig_a`` moves them), ``/diagnostics`` and
+``/clock`` are global.
+
+Every profile that carries a stroke gets exactly one StrokeResult, whose ``status`` says what became of it:
+
+- "flown": it ran to its end.
+- "refused": the profile describes no stroke a rig may fly (a field out of range, e.g. a stroke_duration outside
+  STROKE_DURATION_RANGE); ``reason`` names the field; never queued, roll fields NaN.
+- "superseded": it was waiting, never started, and was dropped: a newer profile arrived while
+  ``max_queued_strokes`` were waiting (the oldest waiting one goes; ``reason`` names the newer command id), or
+  ``~/reset`` emptied the queue. Roll fields NaN.
+- "interrupted": it was flying and ``~/reset`` or a change of a model, servo or wing-limit parameter cut it short;
+  the roll fields are those at the cut.
+
+An infeasible profile whose sweeps are NaN (the planner's answer to a request it could not plan) carries no stroke:
+it gets no StrokeResult and is counted in /diagnostics (``profiles_without_stroke``). No message stops the node.
+The physics is :class:`rollflap_ros.model.flight.RigFlight`; this module only wires it to ROS.
 """
 from __future__ import annotations
 
 import math
 import sys
 import time
+from collections import Counter
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from rollflap_ros.messages import RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, ticket_from_msg
-from rollflap_ros.model.flight import RigFlight, RollSensor, StrokeOutcome, WingLimits
+from rollflap_ros.messages import RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, refused_msg, result_msg, ticket_from_msg
+from rollflap_ros.model.flight import (FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, RigFlight, RollSensor,
+                                       StrokeOutcome, WingLimits)
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.rig import RigSimulator
 from rollflap_ros.model.servo import IdealServo, LagServo
@@ -33,10 +52,14 @@ from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from rollflap_ros.ros_params import MODEL_PARAMS, ParamSpec, check_choices, declare, merged
 
 SIM_PARAMS = MODEL_PARAMS + (
-    ParamSpec("physics_rate", 1000.0, "rate of the physics steps", "Hz", 50.0, 100000.0),
-    ParamSpec("publish_rate", 500.0, "rate of /roll_state and /joint_states", "Hz", 1.0, 10000.0),
-    ParamSpec("time_mode", "realtime", "follow the wall clock, or run as fast as possible and publish /clock",
-              choices=("realtime", "fast")),
+    ParamSpec("physics_rate", 1000.0, "rate of the physics steps (start-up only)", "Hz", 50.0, 100000.0,
+              read_only=True),
+    ParamSpec("publish_rate", 500.0, "rate of roll_state and joint_states", "Hz", 1.0, 10000.0),
+    ParamSpec("time_mode", "realtime",
+              "follow the wall clock, or run as fast as possible and publish /clock (start-up only)",
+              choices=("realtime", "fast"), read_only=True),
+    ParamSpec("max_queued_strokes", 10, "most strokes waiting behind the flying one; a newer profile supersedes the "
+              "oldest waiting one (start-up only)", "", 1, 1000, read_only=True),
     ParamSpec("servo_model", "ideal", "how the wings follow their setpoints", choices=("ideal", "lag")),
     ParamSpec("servo_time_constant", 0.005, "first-order lag of the servo (servo_model lag)", "s", 0.0, 1.0),
     ParamSpec("servo_max_speed", 60.0, "servo speed limit (servo_model lag)", "rad/s", 0.1, 1e4),
@@ -50,6 +73,16 @@ SIM_PARAMS = MODEL_PARAMS + (
     ParamSpec("roll_bias", 0.0, "constant bias on the published roll", "rad", -1.0, 1.0),
     ParamSpec("noise_seed", 0, "seed of the roll noise", "", 0, 2**31 - 1),
 )
+
+# Parameters the flown physics depends on (rig model, servos, wing limits): changing one rebuilds the rig at rest,
+# which cuts a flying stroke short ("interrupted"). The others change only what is published.
+FLIGHT_PARAMS = frozenset(("c_star", "i_star", "u_star", "stroke_duration", "servo_model", "servo_time_constant",
+                           "servo_max_speed", "servo_max_accel", "servo_dead_time", "wing_min", "wing_max"))
+SENSOR_PARAMS = frozenset(("roll_noise_stddev", "roll_bias", "noise_seed"))
+
+# StrokeResult.status -> its /diagnostics counter.
+STATUS_COUNTERS = {FLOWN: "strokes_flown", INTERRUPTED: "strokes_interrupted", SUPERSEDED: "strokes_superseded",
+                   REFUSED: "profiles_refused"}
 
 # In fast mode one timer callback runs physics for this long [s] of wall time, then lets the executor serve topics.
 FAST_SLICE = 0.005
@@ -83,14 +116,26 @@ class PeriodStats:
                 "n": int(periods.size), "span": span}
 
 
-def flight_from(values: dict) -> tuple[RigFlight, RollSensor]:
-    """The rig, its servos and its roll sensor for a set of parameter values (ValueError if invalid)."""
+def check_values(*, values: dict) -> None:
+    """Raise ValueError (with the reason) if the sim's parameter ``values`` (by name) do not make a rig."""
     problem = check_choices(SIM_PARAMS, values)
     if problem:
         raise ValueError(problem)
     if values["publish_rate"] > values["physics_rate"]:
         raise ValueError("publish_rate must not exceed physics_rate")
+    flight_parts(values=values)
+    sensor_from(values=values)
 
+
+def flight_parts(*, values: dict) -> dict:
+    """The rig model, both wing servos and the wing limits for parameter ``values`` (ValueError if invalid).
+
+    Returns
+    -------
+    dict
+        ``rig`` (RigSimulator), ``servo_right``, ``servo_left`` (IdealServo or LagServo) and ``limits``
+        (WingLimits [rad]): the keyword arguments of :class:`RigFlight` and :meth:`RigFlight.reconfigure`.
+    """
     def servo():
         if values["servo_model"] == "ideal":
             return IdealServo()
@@ -99,85 +144,149 @@ def flight_from(values: dict) -> tuple[RigFlight, RollSensor]:
 
     rig = RigSimulator(params=ModelParams(c_star=values["c_star"], i_star=values["i_star"], u_star=values["u_star"]),
                        stroke_duration=values["stroke_duration"])
-    flight = RigFlight(rig=rig, servo_right=servo(), servo_left=servo(),
-                       limits=WingLimits(low=values["wing_min"], high=values["wing_max"]))
-    sensor = RollSensor(noise_stddev=values["roll_noise_stddev"], bias=values["roll_bias"],
-                        seed=values["noise_seed"])
-    return flight, sensor
+    return {"rig": rig, "servo_right": servo(), "servo_left": servo(),
+            "limits": WingLimits(low=values["wing_min"], high=values["wing_max"])}
 
 
-def publish_stride(values: dict) -> int:
+def sensor_from(*, values: dict) -> RollSensor:
+    """The rig's roll sensor (noise stddev and bias [rad], seed) for parameter ``values`` (ValueError if invalid)."""
+    return RollSensor(noise_stddev=values["roll_noise_stddev"], bias=values["roll_bias"], seed=values["noise_seed"])
+
+
+def publish_stride(*, values: dict) -> int:
     """Physics ticks per published state (publish_rate is met to the nearest whole tick)."""
     return max(1, round(values["physics_rate"] / values["publish_rate"]))
+
+
+# Longest text taken from a message into a StrokeResult reason or a log line [characters]: a peer's 1 MB string field
+# must not come back as a 1 MB result or log line.
+MAX_ECHO = 300
+
+
+def _brief(text: str, *, limit: int = MAX_ECHO) -> str:
+    """``text`` cut to ``limit`` characters (marked with "...") if longer."""
+    return text if len(text) <= limit else text[:limit] + f"... ({len(text)} characters)"
 
 
 class SimNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__("sim", **kwargs)
         self._values = declare(self, SIM_PARAMS)
-        self._flight, self._sensor = flight_from(self._values)
+        check_values(values=self._values)
+        self._flight = RigFlight(**flight_parts(values=self._values), max_queued=self._values["max_queued_strokes"])
+        self._sensor = sensor_from(values=self._values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self._sim_time = 0.0
         self._ticks = 0
-        self._strokes_flown = 0
+        self._results_by_status: Counter[str] = Counter()
+        self._profiles_without_stroke = 0
         self._fast = self._values["time_mode"] == "fast"
         self._dt = 1.0 / self._values["physics_rate"]
-        self._publish_every = publish_stride(self._values)
+        self._publish_every = publish_stride(values=self._values)
         self._timer_stats = PeriodStats(rate=self._values["physics_rate"])
 
-        self._roll_state = self.create_publisher(RollState, "/roll_state", qos_profile_sensor_data)
-        self._joint_states = self.create_publisher(JointState, "/joint_states", qos_profile_sensor_data)
-        self._results = self.create_publisher(StrokeResult, "/stroke_result", RELIABLE_QOS)
+        self._roll_state = self.create_publisher(RollState, "roll_state", qos_profile_sensor_data)
+        self._joint_states = self.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
+        self._results = self.create_publisher(StrokeResult, "stroke_result", RELIABLE_QOS)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._clock_pub = self.create_publisher(Clock, "/clock", 10) if self._fast else None
-        self.create_subscription(DownstrokeProfile, "/downstroke_profile", self._on_profile, RELIABLE_QOS)
-        self.create_subscription(JointState, "/wing_commands", self._on_wing_commands, 10)
+        self.create_subscription(DownstrokeProfile, "downstroke_profile", self._on_profile, RELIABLE_QOS)
+        self.create_subscription(JointState, "wing_commands", self._on_wing_commands, 10)
         self.create_service(Trigger, "~/reset", self._on_reset)
         self.create_timer(0.001 if self._fast else self._dt, self._on_fast_timer if self._fast else self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f"sim ready: {self._values['time_mode']} mode, {self._values['servo_model']} servos, "
-                               f"physics {self._values['physics_rate']:.0f} Hz")
+                               f"physics {self._values['physics_rate']:.0f} Hz, at most "
+                               f"{self._values['max_queued_strokes']} strokes queued")
 
-    # --- inputs
+    # --- inputs (no message may raise out of a callback: an exception there ends the process)
     def _on_profile(self, msg: DownstrokeProfile) -> None:
+        try:
+            self._take_profile(msg)
+        except Exception as error:  # noqa: BLE001 - the last line of defence; _take_profile raises nothing known
+            self._refuse(msg, reason=f"internal error: {error!r}")
+
+    def _take_profile(self, msg: DownstrokeProfile) -> None:
         try:
             ticket = ticket_from_msg(msg)
         except ValueError as error:
-            self.get_logger().warn(f"profile {msg.command_id} rejected: {error}")
+            self._refuse(msg, reason=str(error))
             return
         if ticket is None:
-            self.get_logger().info(f"profile {msg.command_id} has no stroke to fly ({msg.reason})")
-            return
-        self._flight.queue(ticket)
-
-    def _on_wing_commands(self, msg: JointState) -> None:
-        positions = dict(zip(msg.name, msg.position))
-        if not all(name in positions for name in WING_JOINTS):
-            self._flight.counters.rejected += 1
-            self.get_logger().warn(f"/wing_commands needs positions for {WING_JOINTS}, got {list(msg.name)}",
+            self._profiles_without_stroke += 1
+            self.get_logger().info(f"profile {msg.command_id} has no stroke to fly ({_brief(msg.reason)})",
                                    throttle_duration_sec=1.0)
             return
-        self._flight.stream(right=positions[WING_JOINTS[0]], left=positions[WING_JOINTS[1]])
+        superseded = self._flight.queue(ticket)
+        if superseded is not None:
+            self._publish_outcome(superseded)
+
+    def _refuse(self, msg: DownstrokeProfile, *, reason: str) -> None:
+        reason = _brief(reason)
+        self.get_logger().warning(f"profile {msg.command_id} refused: {reason}", throttle_duration_sec=1.0)
+        result = refused_msg(msg, reason=reason, servo_model=self._values["servo_model"])
+        self._publish_result(result)
+
+    def _on_wing_commands(self, msg: JointState) -> None:
+        try:
+            positions = dict(zip(msg.name, msg.position))
+            if not all(name in positions for name in WING_JOINTS):
+                self._flight.counters.rejected += 1
+                self.get_logger().warning(f"wing_commands needs positions for {WING_JOINTS}, got "
+                                          f"{_brief(repr(list(msg.name[:10])))} ({len(msg.name)} names, "
+                                          f"{len(msg.position)} positions)", throttle_duration_sec=1.0)
+                return
+            self._flight.stream(right=float(positions[WING_JOINTS[0]]), left=float(positions[WING_JOINTS[1]]))
+        except Exception as error:  # noqa: BLE001 - no message may stop the node
+            self._flight.counters.rejected += 1
+            self.get_logger().warning(f"wing_commands setpoint rejected: {_brief(repr(error))}",
+                                      throttle_duration_sec=1.0)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._flight.reset()
-        response.success, response.message = True, "rig at rest in its start pose; queued strokes dropped"
+        try:
+            outcomes = self._flight.reset(reason="~/reset")
+            for outcome in outcomes:
+                self._publish_outcome(outcome)
+            cut = sum(o.status == INTERRUPTED for o in outcomes)
+            response.success = True
+            response.message = (f"rig at rest in its start pose; {cut} flying stroke interrupted, "
+                                f"{len(outcomes) - cut} queued strokes dropped (superseded)")
+        except Exception as error:  # noqa: BLE001 - a request must not stop the node
+            response.success, response.message = False, f"reset failed: {error!r}"
         return response
 
-    def _on_set_parameters(self, changes: list) -> SetParametersResult:
-        fixed = [p.name for p in changes if p.name in ("time_mode", "physics_rate")]
-        if fixed:
-            return SetParametersResult(successful=False, reason=f"{fixed[0]} can only be set at start-up")
-        values = merged(self, SIM_PARAMS, changes)
+    def _on_set_parameters(self, changes: list[Parameter]) -> SetParametersResult:
+        # Validation only: rclpy has checked types, ranges and read-only (time_mode, physics_rate,
+        # max_queued_strokes) already; _on_parameters_set applies what was accepted.
         try:
-            flight, sensor = flight_from(values)
+            check_values(values=merged(self, SIM_PARAMS, changes))
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
-        if self._flight.busy:
-            return SetParametersResult(successful=False, reason="a stroke is flying; change parameters between strokes")
-        self._flight, self._sensor, self._values = flight, sensor, values
-        self._publish_every = publish_stride(values)
+        except Exception as error:  # noqa: BLE001 - a request must not stop the node
+            return SetParametersResult(successful=False, reason=f"internal error: {error!r}")
         return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, parameters: list[Parameter]) -> None:
+        # After rclpy stored an accepted change: rebuild what depends on it.
+        try:
+            self._apply_parameters()
+        except Exception as error:  # noqa: BLE001 - validated in _on_set_parameters; must not stop the node
+            self.get_logger().error(f"applying the parameter change failed: {error!r}")
+
+    def _apply_parameters(self) -> None:
+        values = {spec.name: self.get_parameter(spec.name).value for spec in SIM_PARAMS}
+        changed = sorted(name for name in values if values[name] != self._values[name])
+        flight_changes = [name for name in changed if name in FLIGHT_PARAMS]
+        if flight_changes:
+            outcome = self._flight.reconfigure(**flight_parts(values=values),
+                                               reason=f"a parameter change ({', '.join(flight_changes)})")
+            if outcome is not None:
+                self._publish_outcome(outcome)
+        if any(name in SENSOR_PARAMS for name in changed):
+            self._sensor = sensor_from(values=values)
+        self._values = values
+        self._publish_every = publish_stride(values=values)
 
     # --- physics
     def _step(self) -> None:
@@ -191,7 +300,7 @@ class SimNode(Node):
                 self._clock_pub.publish(Clock(clock=stamp))
             self._publish_state(stamp)
         if outcome is not None:
-            self._publish_result(outcome)
+            self._publish_outcome(outcome)
 
     def _on_timer(self) -> None:
         self._timer_stats.tick()
@@ -222,29 +331,37 @@ class SimNode(Node):
         joints.header.stamp = stamp
         self._joint_states.publish(joints)
 
-    def _publish_result(self, outcome: StrokeOutcome) -> None:
-        self._strokes_flown += 1
-        ticket = outcome.ticket
-        msg = StrokeResult(command_id=ticket.command_id, requested_roll=ticket.requested_roll,
-                           predicted_roll=ticket.predicted_roll, flown_roll=outcome.flown_roll,
-                           roll_error=outcome.roll_error, final_roll_rate=outcome.final_roll_rate,
-                           max_wing_tracking_error=outcome.max_wing_tracking_error,
-                           servo_model=self._values["servo_model"],
-                           setpoints_rejected=outcome.setpoints_rejected, setpoints_clamped=outcome.setpoints_clamped,
-                           setpoints_rate_limited=outcome.setpoints_rate_limited)
+    def _publish_outcome(self, outcome: StrokeOutcome) -> None:
+        self._publish_result(result_msg(outcome, servo_model=self._values["servo_model"]))
+
+    def _publish_result(self, msg: StrokeResult) -> None:
+        """Publish one StrokeResult (the only place that does) and count it by its status."""
+        self._results_by_status[msg.status] += 1
         msg.header.stamp = self._stamp()
-        self._results.publish(msg)
+        try:
+            self._results.publish(msg)
+        except Exception as error:  # noqa: BLE001 - a KEEP_ALL reader that takes nothing: the write timed out
+            self.get_logger().warning(f"result of command {msg.command_id} not published: {error}",
+                                      throttle_duration_sec=5.0)
 
     def _publish_diagnostics(self) -> None:
         counters = self._flight.counters
+        by_status = self._results_by_status
         timer = self._timer_stats.summary()
-        level = DiagnosticStatus.WARN if counters.rejected or counters.clamped else DiagnosticStatus.OK
+        problems = []  # what the senders got wrong: the level is WARN from the first one on
+        if counters.rejected or counters.clamped:
+            problems.append(f"bad setpoints seen ({counters.rejected} rejected, {counters.clamped} clamped)")
+        if by_status[REFUSED]:
+            problems.append(f"{by_status[REFUSED]} profiles refused")
         status = DiagnosticStatus(
-            level=level, name="rollflap_ros: sim", hardware_id="sim",
-            message="bad setpoints seen" if level else "ok",
+            level=DiagnosticStatus.WARN if problems else DiagnosticStatus.OK, name="rollflap_ros: sim",
+            hardware_id="sim", message="; ".join(problems) if problems else "ok",
             values=[KeyValue(key=k, value=str(v)) for k, v in (
                 ("setpoints_rejected", counters.rejected), ("setpoints_clamped", counters.clamped),
-                ("strokes_flown", self._strokes_flown), ("sim_time", f"{self._sim_time:.3f}"),
+                *((key, by_status[result]) for result, key in STATUS_COUNTERS.items()),
+                ("profiles_without_stroke", self._profiles_without_stroke),
+                ("strokes_queued", self._flight.queued), ("max_queued_strokes", self._values["max_queued_strokes"]),
+                ("sim_time", f"{self._sim_time:.3f}"),
                 ("time_mode", self._values["time_mode"]), ("servo_model", self._values["servo_model"]),
                 # The physics timer's callback-to-callback wall periods over the last timer_window_s (in fast mode
                 # the timer only slices the work, so these say little there).

@@ -9,14 +9,15 @@ from pathlib import Path
 
 import pytest
 
+from rollflap_ros.node_process import package_prefix
 from support import installed_executable
 
 pytestmark = pytest.mark.ros
-PARAMS = Path(sys.prefix) / "share" / "rollflap_ros" / "launch" / "rollflap.yaml"
+PARAMS = package_prefix() / "share" / "rollflap_ros" / "launch" / "rollflap.yaml"
 
 
 def rollflap(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([str(Path(sys.prefix) / "bin" / "rollflap"), *args], capture_output=True, text=True,
+    return subprocess.run([str(package_prefix() / "bin" / "rollflap"), *args], capture_output=True, text=True,
                           timeout=60)
 
 
@@ -24,8 +25,13 @@ def test_a_command_by_hand_is_planned_and_flown(start_process):
     for node in ("planner_node", "sim_node"):
         start_process([installed_executable(node), "--ros-args", "--params-file", str(PARAMS)], name=node)
     # A user sends commands to nodes that are already up. The planner and the sim discover each other on their own,
-    # which this process cannot observe, so give them the time that takes here (0.4-0.7 s) with a wide margin.
-    time.sleep(3.0)
+    # which this process cannot observe directly: warm up until one small command is flown end to end.
+    deadline = time.monotonic() + 60.0
+    while True:
+        warm = rollflap("command", "--roll-deg", "1", "--timeout", "10", "--rig-timeout", "10", "--json")
+        if warm.returncode == 0 and json.loads(warm.stdout).get("flown"):
+            break
+        assert time.monotonic() < deadline, warm.stdout + warm.stderr
     done = rollflap("command", "--roll-deg", "20", "--timeout", "20", "--rig-timeout", "20", "--json")
     assert done.returncode == 0, done.stdout + done.stderr
     answer = json.loads(done.stdout)

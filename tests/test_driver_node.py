@@ -1,17 +1,23 @@
 """driver_node over real DDS against the Maestro and Dynamixel emulators (in this process, on ptys):
-configure failures with reasons, streaming within the calibration limits, watchdog, e-stop, unplug/replug, deactivate.
+configure failures with reasons, streaming within the calibration limits, watchdog, e-stop, unplug/replug, deactivate;
+port and calibration-file rules; lifecycle topics; what becomes of every stroke; SIGINT/SIGTERM and a host crash.
 """
 from __future__ import annotations
 
 import math
+import signal
+import socket
 import time
 
 import pytest
+from sensor_msgs.msg import JointState
 
 from hil.driver_client import DriverClient, driver_args
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.hardware.dynamixel_emulator import DynamixelEmulator
+from rollflap_ros.hardware.maestro import MaestroError
 from rollflap_ros.hardware.maestro_emulator import MaestroEmulator
+from rollflap_ros.msg import DownstrokeProfile
 from support import REPO
 
 pytestmark = pytest.mark.ros
@@ -105,6 +111,16 @@ def test_configure_fails_with_a_reason_for_each_bad_setting(start_driver, tmp_pa
         assert late.process.proc.poll() is None  # a bad value never kills the node
 
 
+def stream_until(driver, right, left, predicate, *, timeout: float) -> bool:
+    """Stream (right, left) [rad] every 10 ms until ``predicate()`` or ``timeout`` [s]."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        driver.stream(right, left)
+        if driver.wait(predicate, 0.01):
+            return True
+    return predicate()
+
+
 def fly_stream(driver, seconds, right_of_t, left_of_t):
     t0 = time.monotonic()
     while time.monotonic() - t0 < seconds:
@@ -146,12 +162,17 @@ def test_lifecycle_stream_watchdog_unplug_estop_deactivate(start_driver, backend
         assert driver.wait(lambda: driver.diag()[0] == 2 and driver.diag()[2].get("link_down") == "True", 5.0), \
             driver.diag()
         emu.replug()
-        fly_stream(driver, 0.6, lambda t: 0.3, lambda t: 0.2)
-        assert driver.wait(lambda: max(abs(a - b) for a, b in zip(angles(emu), (0.3, 0.2))) < 0.01, 5.0), \
-            (angles(emu), driver.diag())
+        # The race this test had (1 run in 4 with Dynamixel): it streamed for a fixed 0.6 s after the replug, but
+        # the driver's next reconnect attempt comes up to one backoff (0.8-1.6 s by then) later, and the
+        # re-handshake restarts the limiter from the power-up position (1.6 rad from the target at 5 rad/s). Once the
+        # stream had stopped, the watchdog sent the safe pose and the target was never reached. The stream now goes on
+        # until the device has it (what an operator's teleop does), however long the reconnect takes.
+        assert stream_until(driver, 0.3, 0.2, lambda: max(abs(a - b) for a, b in zip(angles(emu), (0.3, 0.2))) < 0.01,
+                            timeout=10.0), (angles(emu), driver.diag())
         assert driver.wait(lambda: driver.diag()[0] == 0 and int(driver.diag()[2]["reconnects"]) >= 1, 3.0)
         level, message, values = driver.diag()
-        assert int(values["frames_sent"]) > 50 and float(values["achieved_rate_hz"]) > 400.0, values
+        # Behaviour, not a wall-clock rate (rates: bench/bench_driver.py): setpoints went out and a rate is reported.
+        assert int(values["frames_sent"]) > 50 and float(values["achieved_rate_hz"]) > 0.0, values
         # Deactivate: safe pose.
         assert driver.transition("deactivate")
         assert driver.wait(lambda: max(abs(a) for a in angles(emu)) < 1e-3, 3.0), angles(emu)
@@ -181,3 +202,259 @@ def test_lifecycle_stream_watchdog_unplug_estop_deactivate(start_driver, backend
                     if joint.channel in goals:
                         angle = joint.from_device(goals[joint.channel])
                         assert joint.min_angle - 1e-3 <= angle <= joint.max_angle + 1e-3
+
+
+# ---- the port and the calibration file (issue 13.3) -----------------------------------------------------------------
+
+def test_configure_opens_nothing_but_a_device_and_never_quotes_a_calibration_file(start_driver, tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    not_a_tty = tmp_path / "not-a-tty"
+    not_a_tty.write_text("data")
+    secret = "hunter2-private-line"
+    private = tmp_path / "private.yaml"
+    private.write_text(f"backend: maestro\nsecret: {secret}: x\n")
+    with MaestroEmulator() as emu, socket.socket(socket.AF_INET, socket.SOCK_STREAM) as listener:
+        listener.bind(("127.0.0.1", 0))
+        listener.listen(1)
+        listener.settimeout(0.2)
+        host, port = listener.getsockname()
+        driver = start_driver(port="")
+        maestro = str(CAL_DIR / "maestro.yaml")
+        cases = [
+            (dict(port=f"spy://{emu.port}?file={victim}", calibration_file=maestro), "is a URL (spy://)"),
+            (dict(port=f"socket://{host}:{port}", calibration_file=maestro), "is a URL (socket://)"),
+            (dict(port=str(not_a_tty), calibration_file=maestro), "is not a serial device"),
+            # "secret: " + 20 characters: the second colon is at line 2, column 29.
+            (dict(port=emu.port, calibration_file=str(private)), f"{private}: not valid YAML (ScannerError at line 2, "
+                                                                 "column 29"),
+        ]
+        for params, reason in cases:
+            assert all(r.successful for r in driver.set_parameters(backend="maestro", **params))
+            assert not driver.transition("configure"), params
+            assert driver.wait(lambda: reason in driver.process.output(), 5.0), (reason, driver.process.output())
+        assert driver.wait(lambda: any("not valid YAML" in m.msg for m in driver.rosout.messages), 5.0)
+        with pytest.raises(socket.timeout):
+            listener.accept()  # no connection was opened
+        assert emu.bytes_received == 0  # the spy:// URL did not open the emulator's pty either
+    assert victim.read_text() == "keep me" and not_a_tty.read_text() == "data"
+    assert secret not in driver.process.output()
+    assert not any(secret in m.msg for m in driver.rosout.messages)
+
+
+# ---- lifecycle publishers, refusals and what is counted (issues 12.9, 13.9) --------------------------------------
+
+def test_topics_follow_the_lifecycle_and_every_refusal_is_answered_and_counted(start_driver, ros_context):
+    with MaestroEmulator() as emu:
+        driver = start_driver(port=emu.port, backend="maestro", calibration_file=str(CAL_DIR / "maestro.yaml"))
+        assert driver.node.count_publishers("/roll_state") == 0  # unconfigured: no topics at all
+        assert driver.transition("configure"), driver.process.output()
+        # Inactive: /diagnostics reports, roll_state and joint_states are silent.
+        assert driver.wait(lambda: driver.diag()[1] == "connected, inactive", 5.0), driver.diag()
+        assert driver.wait(lambda: driver.node.count_publishers("/roll_state") == 1, 5.0)
+        driver.wait(lambda: False, 0.5)
+        assert len(driver.states) == 0 and len(driver.joints) == 0
+        # A profile while inactive is refused, with a StrokeResult saying why.
+        driver.profile(1, duration=0.2, sweep_right=0.3, sweep_left=0.2)
+        refused = driver.result_for(1, 5.0)
+        assert refused is not None and (refused.status, refused.reason) == ("refused", "driver not active")
+        assert math.isnan(refused.flown_roll)
+        # Parameters are read at configure: while configured a change is refused with the reason.
+        (result,) = driver.set_parameters(watchdog_timeout=0.3)
+        assert not result.successful and "read at configure" in result.reason
+        assert driver.transition("activate")
+        assert driver.wait(lambda: len(driver.states) > 5 and len(driver.joints) > 5, 5.0)
+        # A profile the planner could not have produced: refused, with the model's reason.
+        driver.profile(2, duration=1e9, sweep_right=0.3, sweep_left=0.2)
+        refused = driver.result_for(2, 5.0)
+        assert refused is not None and refused.status == "refused" and "stroke duration" in refused.reason
+        # Infeasible without a stroke: nothing to fly and no result (as the sim), but counted.
+        driver.profiles.publish(DownstrokeProfile(command_id=3, feasible=False, reason="requested roll must be finite",
+                                                  sweep_right=math.nan, sweep_left=math.nan,
+                                                  peak_time_right=math.nan, peak_time_left=math.nan,
+                                                  stroke_duration=0.1))
+        # Malformed wing commands: a missing joint, names and positions of different lengths, NaN.
+        driver.wing_commands.publish(JointState(name=["right_wing_flap"], position=[0.1]))
+        driver.wing_commands.publish(JointState(name=["right_wing_flap", "left_wing_flap"], position=[0.1]))
+        driver.stream(math.nan, 0.1)
+        assert driver.wait(lambda: driver.diag_value("setpoints_rejected") == "3"
+                           and driver.diag_value("profiles_without_stroke") == "1"
+                           and driver.diag_value("profiles_refused") == "2", 5.0), driver.diag()
+        assert driver.result_for(3, 0.5) is None
+        # Deactivate: silent again; cleanup: the publishers are gone.
+        assert driver.transition("deactivate")
+        driver.wait(lambda: False, 0.3)
+        seen = len(driver.states)
+        driver.wait(lambda: False, 0.5)
+        assert len(driver.states) == seen
+        assert driver.transition("cleanup")
+        assert driver.wait(lambda: driver.node.count_publishers("/roll_state") == 0
+                           and driver.node.count_publishers("/stroke_result") == 0, 5.0)
+        assert driver.process.proc.poll() is None
+
+
+# ---- what becomes of each stroke, and the first motion after a loss (issues 13.7, 13.9, 12.6) ---------------------
+
+def maestro_pairs(emu, since: int = 0) -> list[tuple[float, float]]:
+    """(right, left) [rad] of every target pair the Maestro emulator received after log entry ``since``, without the
+    e-stop's "no pulses" (0)."""
+    cal = CAL["maestro"]
+    pairs = []
+    for _, command in list(emu.log)[since:]:
+        if command.op.name == "SET_MULTIPLE_TARGETS" and 0 not in command.values:
+            values = dict(zip(range(command.channel, command.channel + len(command.values)), command.values))
+            pairs.append(tuple(j.from_device(values[j.channel]) for j in cal.joints))
+    return pairs
+
+
+def assert_limited(pairs, cal) -> None:
+    """Inside the angle limits, and at most the limiter's largest step (max_speed x 20 ms) + one unit apart."""
+    for pair in pairs:
+        for joint, angle in zip(cal.joints, pair):
+            assert joint.min_angle <= angle <= joint.max_angle, (joint.name, angle)
+    for before, after in zip(pairs, pairs[1:]):
+        for joint, a, b in zip(cal.joints, before, after):
+            assert abs(b - a) <= joint.max_speed * 0.02 + 1.0 / joint.scale + 1e-9, (joint.name, a, b)
+
+
+def test_estop_and_device_restart_mid_stroke_are_reported_and_the_next_motion_is_limited(start_driver):
+    cal = CAL["maestro"]
+    with MaestroEmulator() as emu:
+        driver = start_driver(port=emu.port, backend="maestro", calibration_file=str(CAL_DIR / "maestro.yaml"),
+                              settle_time=0.05)
+        assert driver.transition("configure") and driver.transition("activate"), driver.process.output()
+        # A slow 2 s stroke (peak speed 2 x 1.6 / 2 = 1.6 rad/s), a second queued behind it.
+        driver.profile(10, duration=2.0, sweep_right=1.6, sweep_left=1.2)
+        driver.profile(11, duration=0.3, sweep_right=0.3, sweep_left=0.3)
+        assert driver.wait(lambda: maestro_angles(emu)[0] > 0.6, 5.0), maestro_angles(emu)
+        assert driver.estop().success
+        cut = driver.result_for(10, 5.0)
+        assert cut is not None and (cut.status, cut.reason) == ("interrupted", "e-stop"), cut
+        queued = driver.result_for(11, 5.0)
+        assert queued is not None and (queued.status, queued.reason) == ("refused", "e-stop before the stroke started")
+        assert driver.wait(lambda: emu.targets[:2] == [0, 0], 2.0)
+        where = maestro_pairs(emu)[-1]
+        # Re-activation after the e-stop (the channels read 0): the first target is a limited step from there.
+        since = len(emu.log)
+        assert driver.transition("deactivate") and driver.transition("activate")
+        driver.profile(12, duration=0.3, sweep_right=0.3, sweep_left=0.2)
+        flown = driver.result_for(12, 10.0)
+        assert flown is not None and flown.status == "flown" and flown.reason == "", flown
+        assert math.isnan(flown.max_wing_tracking_error)  # a Maestro measures no position
+        after = maestro_pairs(emu, since)
+        assert max(abs(a - b) for a, b in zip(after[0], where)) <= 8.0 * 0.02 + 1e-3, (where, after[0])
+        # A device restart mid-stroke: reported interrupted at the loss, never "flown 0.0" from two sessions.
+        driver.profile(13, duration=2.0, sweep_right=1.6, sweep_left=1.2)
+        assert driver.wait(lambda: maestro_angles(emu)[0] > 0.6, 8.0), maestro_angles(emu)
+        emu.replug()
+        cut = driver.result_for(13, 5.0)
+        assert cut is not None and cut.status == "interrupted" and cut.reason.startswith("link lost during"), cut
+        driver.profile(14, duration=0.3, sweep_right=0.3, sweep_left=0.2)
+        flown = driver.result_for(14, 15.0)
+        assert flown is not None and flown.status == "flown", (flown, driver.diag())
+        assert driver.transition("deactivate") and driver.transition("cleanup")
+        # Across the e-stop, the re-activation and the restart: every target within the angle and speed limits.
+        assert_limited(maestro_pairs(emu), cal)
+
+
+def test_dynamixel_strokes_report_the_measured_tracking_error(start_driver):
+    cal = CAL["dynamixel"]
+    # Servos that slew at 4000 units/s = 6.1 rad/s (above the 5 rad/s limit) chase a stroke that peaks at
+    # 2 x 0.5 / 0.4 = 2.5 rad/s, a stream period or two behind.
+    with DynamixelEmulator(ids=(1, 2), max_speed_units=4000.0) as emu:
+        driver = start_driver(port=emu.port, backend="dynamixel", baud=BAUD["dynamixel"],
+                              calibration_file=str(CAL_DIR / "dynamixel.yaml"), settle_time=0.05)
+        assert driver.transition("configure") and driver.transition("activate"), driver.process.output()
+        assert driver.wait(lambda: driver.diag_value("bus_watchdog_s") == "0.50", 5.0), driver.diag()
+        assert emu.bus_watchdog(1) == emu.bus_watchdog(2) == 25  # set at the handshake: 25 x 20 ms
+        driver.profile(20, duration=0.4, sweep_right=0.5, sweep_left=0.3)
+        result = driver.result_for(20, 10.0)
+        assert result is not None and result.status == "flown", result
+        # The servos lag by a few ms at up to 2.5 rad/s: a measured error of some thousandths of a rad.
+        assert 0.0005 < result.max_wing_tracking_error < 0.1, (result, driver.diag())
+        assert driver.transition("deactivate") and driver.transition("cleanup")
+        for _, goals in emu.goal_log:
+            for joint in cal.joints:
+                if joint.channel in goals:
+                    assert joint.min_angle <= joint.from_device(goals[joint.channel]) <= joint.max_angle
+
+
+# ---- when the host goes: SIGINT/SIGTERM park through the lifecycle; a crash leaves each device's watchdog -----------
+
+def dynamixel_pairs(emu, since: int = 0) -> list[tuple[float, float]]:
+    cal = CAL["dynamixel"]
+    return [tuple(j.from_device(goals[j.channel]) for j in cal.joints)
+            for _, goals in list(emu.goal_log)[since:] if len(goals) == 2]
+
+
+def test_sigint_parks_the_wings_through_the_lifecycle_and_the_bus_watchdog_holds_them(start_driver):
+    """Issue 13.8: Ctrl-C sent no safe pose; the Dynamixel servos held mid-stroke with torque on."""
+    cal = CAL["dynamixel"]
+    with DynamixelEmulator(ids=(1, 2)) as emu:
+        driver = start_driver(port=emu.port, backend="dynamixel", baud=BAUD["dynamixel"],
+                              calibration_file=str(CAL_DIR / "dynamixel.yaml"))
+        assert driver.transition("configure") and driver.transition("activate"), driver.process.output()
+        assert stream_until(driver, 0.8, 0.5, lambda: max(abs(a - b) for a, b in
+                                                           zip(dynamixel_angles(emu), (0.8, 0.5))) < 0.01,
+                            timeout=10.0), dynamixel_angles(emu)
+        since = len(emu.goal_log)
+        driver.process.proc.send_signal(signal.SIGINT)
+        # Streaming goes on while it exits: the driver is deactivated and ignores it.
+        assert stream_until(driver, 0.8, 0.5, lambda: driver.process.proc.poll() is not None, timeout=15.0)
+        assert driver.process.proc.returncode == 0, driver.process.output()
+        parked = dynamixel_pairs(emu, since)
+        # Parked at the safe pose, a limited step at a time (0.8 rad at preposition_speed 1 rad/s: many steps).
+        assert parked and parked[-1] == pytest.approx((0.0, 0.0), abs=2e-3) and len(parked) > 100, parked[-3:]
+        assert_limited([(0.8, 0.5)] + parked, cal)
+        assert emu.torque(1) and emu.torque(2)
+        # The host is gone: the Bus Watchdog (0.5 s) fires; the servos hold the safe pose and refuse goals.
+        assert wait_for(lambda: emu.bus_watchdog(1) == -1 and emu.bus_watchdog(2) == -1, 3.0)
+        assert dynamixel_angles(emu) == pytest.approx((0.0, 0.0), abs=2e-3)
+
+
+def wait_for(predicate, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return predicate()
+
+
+def test_sigterm_mid_stroke_reports_it_interrupted_and_parks(start_driver):
+    cal = CAL["maestro"]
+    with MaestroEmulator() as emu:
+        driver = start_driver(port=emu.port, backend="maestro", calibration_file=str(CAL_DIR / "maestro.yaml"),
+                              settle_time=0.05)
+        assert driver.transition("configure") and driver.transition("activate"), driver.process.output()
+        driver.profile(30, duration=2.0, sweep_right=1.6, sweep_left=1.2)
+        assert driver.wait(lambda: maestro_angles(emu)[0] > 0.6, 5.0), maestro_angles(emu)
+        driver.process.proc.send_signal(signal.SIGTERM)
+        cut = driver.result_for(30, 10.0)
+        assert cut is not None and (cut.status, cut.reason) == ("interrupted", "driver shutting down"), cut
+        assert driver.wait(lambda: driver.process.proc.poll() is not None, 15.0)
+        assert driver.process.proc.returncode == 0, driver.process.output()
+        assert maestro_angles(emu) == pytest.approx((0.0, 0.0), abs=1e-3)
+        assert_limited(maestro_pairs(emu), cal)
+
+
+@pytest.mark.parametrize("backend", ["maestro", "dynamixel"])
+def test_a_host_crash_leaves_the_wings_to_the_devices_own_watchdog(start_driver, backend):
+    """kill -9: nothing on the host can act. Maestro: its serial timeout (set in the Maestro Control Center; here
+    0.2 s, home "off") stops the pulses. Dynamixel: the Bus Watchdog the driver set stops the servos, torque on."""
+    emulator = (MaestroEmulator(serial_timeout=0.2) if backend == "maestro" else DynamixelEmulator(ids=(1, 2)))
+    angles = maestro_angles if backend == "maestro" else dynamixel_angles
+    with emulator as emu:
+        driver = start_driver(port=emu.port, backend=backend, baud=BAUD[backend],
+                              calibration_file=str(CAL_DIR / f"{backend}.yaml"))
+        assert driver.transition("configure") and driver.transition("activate"), driver.process.output()
+        assert stream_until(driver, 0.4, 0.3, lambda: max(abs(a - b) for a, b in zip(angles(emu), (0.4, 0.3))) < 0.01,
+                            timeout=10.0), angles(emu)
+        driver.process.proc.kill()
+        driver.process.proc.wait(10.0)
+        if backend == "maestro":
+            assert wait_for(lambda: emu.targets[:2] == [0, 0] and emu.errors & MaestroError.SERIAL_TIMEOUT, 3.0)
+        else:
+            assert wait_for(lambda: emu.bus_watchdog(1) == emu.bus_watchdog(2) == -1, 3.0)
+            assert emu.torque(1) and emu.torque(2)
+            assert dynamixel_angles(emu) == pytest.approx((0.4, 0.3), abs=0.01)  # stopped where they were

@@ -29,9 +29,12 @@ def test_the_readme_parameter_table_is_the_nodes_declared_parameters(node):
 
 def test_the_readme_names_every_topic_and_service_the_nodes_use():
     names = set()
+    pattern = r'create_(?:lifecycle_)?(?:publisher|subscription|service|client)\(\s*[\w.]+,\s*"([^"]+)"'
     for module in ("planner_node", "sim_node", "driver_node"):
         source = (REPO / "rollflap_ros" / f"{module}.py").read_text()
-        names |= set(re.findall(r'"(/[a-z_]+|~/[a-z_]+)"', source))
-    assert names, "no topic names found"
-    missing = sorted(n for n in names if f"`{n}`" not in README)
+        names |= set(re.findall(pattern, source))
+    assert {"/diagnostics", "~/reset", "~/estop"} <= names and len(names) >= 10, names
+    # A relative name appears in the README as it resolves in the root namespace (`/roll_command`).
+    shown = {n if n.startswith(("/", "~")) else f"/{n}" for n in names}
+    missing = sorted(n for n in shown if f"`{n}`" not in README)
     assert not missing, missing

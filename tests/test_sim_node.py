@@ -1,8 +1,8 @@
-"""sim_node over real DDS: flying profiles (ideal and lagged servos), streaming, reset, fast mode, bad setpoints."""
+"""sim_node over real DDS: flying profiles (ideal and lagged servos), streaming, reset, fast mode, bad setpoints,
+diagnostics, namespaces. (Bad and abusive input: tests/test_sim_faults.py.)"""
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -40,18 +40,19 @@ def reference_profile(command_id: int, sweep_right_deg: float, sweep_left_deg: f
 class Rig:
     """The test's view of a running sim: publishers, collectors and a spin helper."""
 
-    def __init__(self, context, process):
+    def __init__(self, context, process, topics: str = ""):
+        """``topics``: the namespace the sim's topics are in ("" for none, "/rig_a")."""
         self.process = process
-        self.node = rclpy.create_node("sim_test_client", context=context)
+        self.node = rclpy.create_node("sim_test_client" + topics.replace("/", "_"), context=context)
         self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.results, self.states, self.joints, self.diagnostics = Collector(), Collector(), Collector(), Collector()
-        self.node.create_subscription(StrokeResult, "/stroke_result", self.results, QOS)
-        self.node.create_subscription(RollState, "/roll_state", self.states, qos_profile_sensor_data)
-        self.node.create_subscription(JointState, "/joint_states", self.joints, qos_profile_sensor_data)
+        self.node.create_subscription(StrokeResult, f"{topics}/stroke_result", self.results, QOS)
+        self.node.create_subscription(RollState, f"{topics}/roll_state", self.states, qos_profile_sensor_data)
+        self.node.create_subscription(JointState, f"{topics}/joint_states", self.joints, qos_profile_sensor_data)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics, 10)
-        self.profiles = self.node.create_publisher(DownstrokeProfile, "/downstroke_profile", QOS)
-        self.wing_commands = self.node.create_publisher(JointState, "/wing_commands", 10)
+        self.profiles = self.node.create_publisher(DownstrokeProfile, f"{topics}/downstroke_profile", QOS)
+        self.wing_commands = self.node.create_publisher(JointState, f"{topics}/wing_commands", 10)
         assert self.wait(lambda: len(self.states) > 0 and self.profiles.get_subscription_count() > 0, 20.0), \
             process.output()
 
@@ -72,11 +73,13 @@ class Rig:
 def start_sim(ros_context, start_process):
     rigs = []
 
-    def start(*overrides: str) -> Rig:
+    def start(*overrides: str, remap: tuple[str, ...] = (), topics: str = "") -> Rig:
         args = [installed_executable("sim_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "stroke_duration:=0.1"]
         for override in overrides:
             args += ["-p", override]
-        rig = Rig(ros_context, start_process(args, name="sim"))
+        for rule in remap:
+            args += ["-r", rule]
+        rig = Rig(ros_context, start_process(args, name="sim"), topics=topics)
         rigs.append(rig)
         return rig
 
@@ -90,6 +93,7 @@ def test_a_profile_flown_with_ideal_servos_ends_at_the_predicted_roll_with_the_m
     profile = reference_profile(5, 60.0, 120.0)
     result = rig.fly(profile)
     assert result.command_id == 5 and result.servo_model == "ideal"
+    assert result.status == "flown" and result.reason == ""
     assert abs(math.degrees(result.flown_roll - profile.predicted_roll)) <= 0.05
     assert abs(result.final_roll_rate) <= 0.05  # rad/s; peak roll rates in this stroke are ~10 rad/s
     assert result.roll_error == pytest.approx(result.flown_roll - result.predicted_roll)
@@ -119,7 +123,7 @@ def test_streamed_wing_commands_drive_the_wings_and_an_asymmetric_stream_rolls_t
     assert last.position[1] == pytest.approx(0.0, abs=1e-12)
     state = rig.states.messages[-1]
     assert state.source == "sim"
-    assert state.roll > math.radians(0.5)  # a left down-stroke alone banks the body right (model.md)
+    assert state.roll > math.radians(0.5)  # a left down-stroke alone banks the body right (docs/model.md)
 
 
 def test_reset_returns_the_rig_to_rest(start_sim, ros_context):
@@ -137,7 +141,12 @@ def test_reset_returns_the_rig_to_rest(start_sim, ros_context):
     assert latest.roll == 0.0 and latest.roll_rate == 0.0 and latest.wing_left == 0.0
 
 
-def test_fast_mode_runs_ahead_of_the_wall_clock_and_use_sim_time_nodes_follow_it(start_sim, ros_context):
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def test_fast_mode_publishes_clock_and_stamps_with_sim_time_which_use_sim_time_nodes_follow(start_sim, ros_context):
+    # How much faster than the wall clock it runs is a benchmark (bench/bench_sim.py), not a test.
     rig = start_sim("time_mode:=fast")
     clocks = Collector()
     rig.node.create_subscription(Clock, "/clock", clocks, 10)
@@ -145,18 +154,67 @@ def test_fast_mode_runs_ahead_of_the_wall_clock_and_use_sim_time_nodes_follow_it
                                  parameter_overrides=[rclpy.parameter.Parameter("use_sim_time", value=True)])
     rig.executor.add_node(follower)
     assert rig.wait(lambda: len(clocks) > 0, 10.0)
-    wall0, sim0 = time.monotonic(), clocks.messages[-1].clock.sec + clocks.messages[-1].clock.nanosec * 1e-9
-    rig.wait(lambda: False, 1.0)
-    last = clocks.messages[-1].clock
-    sim1 = last.sec + last.nanosec * 1e-9
-    speedup = (sim1 - sim0) / (time.monotonic() - wall0)
-    assert speedup > 3.0, speedup
-    follower_now = follower.get_clock().now().nanoseconds * 1e-9
-    assert follower_now < 1e6  # sim time, not wall time (~1.7e9 s)
-    assert follower_now == pytest.approx(sim1, abs=0.5 * speedup)  # within half a wall second of sim time
-    result = rig.fly(reference_profile(8, 60.0, 120.0))  # strokes are flown in fast mode too
+    sim0 = stamp_seconds(clocks.messages[-1].clock)
+    assert sim0 < 1e6  # sim time since start-up, not wall time (~1.7e9 s)
+    # /clock advances, and never goes back.
+    assert rig.wait(lambda: stamp_seconds(clocks.messages[-1].clock) >= sim0 + 1.0, 60.0), rig.process.output()
+    ticks = [stamp_seconds(m.clock) for m in clocks.messages]
+    assert all(b > a for a, b in zip(ticks, ticks[1:]))
+    # A use_sim_time node's clock is the sim's.
+    assert rig.wait(lambda: follower.get_clock().now().nanoseconds * 1e-9 > sim0, 10.0)
+    assert follower.get_clock().now().nanoseconds * 1e-9 <= stamp_seconds(clocks.messages[-1].clock) + 1.0
+    # Strokes are flown in fast mode too, and what the sim publishes is stamped with its sim time.
+    before = stamp_seconds(clocks.messages[-1].clock)
+    result = rig.fly(reference_profile(8, 60.0, 120.0))
     assert abs(math.degrees(result.flown_roll - result.predicted_roll)) <= 0.05
+    assert rig.wait(lambda: stamp_seconds(clocks.messages[-1].clock) > stamp_seconds(result.header.stamp), 10.0)
+    assert before + 0.1 <= stamp_seconds(result.header.stamp)  # the 0.1 s stroke started after `before`
+    latest_clock = stamp_seconds(clocks.messages[-1].clock)
+    assert stamp_seconds(result.header.stamp) <= latest_clock
+    state_stamp = stamp_seconds(rig.states.messages[-1].header.stamp)
+    assert sim0 < state_stamp < latest_clock + 1.0
     follower.destroy_node()
+
+
+def diagnostics_status(rig: Rig) -> DiagnosticStatus:
+    return rig.diagnostics.messages[-1].status[0]
+
+
+def test_diagnostics_say_ok_at_level_ok_and_name_the_bad_setpoints_at_warn(start_sim):
+    # 12.4: the message was "bad setpoints seen" at level OK too (a level is bytes: `if level` was always true).
+    rig = start_sim()
+    assert rig.wait(lambda: len(rig.diagnostics) > 0, 10.0), rig.process.output()
+    ok = diagnostics_status(rig)
+    assert (ok.level, ok.message, ok.name, ok.hardware_id) == (DiagnosticStatus.OK, "ok", "rollflap_ros: sim", "sim")
+    rig.stream(math.nan, 0.5)
+    rig.stream(3.0, 0.5)
+    n = len(rig.diagnostics)
+    assert rig.wait(lambda: len(rig.diagnostics) > n and diagnostics_status(rig).level == DiagnosticStatus.WARN,
+                    10.0), rig.process.output()
+    assert diagnostics_status(rig).message == "bad setpoints seen (1 rejected, 1 clamped)"
+
+
+def test_two_rigs_in_two_namespaces_fly_side_by_side_with_diagnostics_and_clock_global(start_sim):
+    # 12.7: the topics are relative, so __ns:=/rig_a moves them; ~/reset is /rig_a/sim/reset.
+    rig_a = start_sim("time_mode:=fast", remap=("__ns:=/rig_a",), topics="/rig_a")
+    rig_b = start_sim(remap=("__ns:=/rig_b",), topics="/rig_b")
+    expected = {f"/{ns}/{topic}" for ns in ("rig_a", "rig_b")
+                for topic in ("downstroke_profile", "wing_commands", "roll_state", "joint_states", "stroke_result")}
+    expected |= {"/diagnostics", "/clock"}  # global; /clock from the fast one
+    assert rig_a.wait(lambda: expected <= set(dict(rig_a.node.get_topic_names_and_types())), 10.0), \
+        sorted(dict(rig_a.node.get_topic_names_and_types()))
+    names = dict(rig_a.node.get_topic_names_and_types())
+    for topic in ("downstroke_profile", "wing_commands", "roll_state", "joint_states", "stroke_result", "rig_a/clock"):
+        assert f"/{topic}" not in names, (topic, sorted(names))
+    result_a = rig_a.fly(reference_profile(11, 60.0, 120.0))
+    result_b = rig_b.fly(reference_profile(12, 120.0, 60.0))
+    assert (result_a.command_id, result_a.status, result_b.command_id, result_b.status) == (11, "flown", 12, "flown")
+    assert result_b.flown_roll == pytest.approx(-result_a.flown_roll, abs=math.radians(0.05))
+    assert [m.command_id for m in rig_a.results.messages] == [11]  # each rig flew only what was sent to it
+    assert [m.command_id for m in rig_b.results.messages] == [12]
+    for ns in ("rig_a", "rig_b"):
+        reset = rig_a.node.create_client(Trigger, f"/{ns}/sim/reset")
+        assert reset.wait_for_service(timeout_sec=10.0), ns
 
 
 def test_bad_setpoints_are_rejected_or_clamped_counted_and_reported(start_sim):
@@ -174,6 +232,7 @@ def test_bad_setpoints_are_rejected_or_clamped_counted_and_reported(start_sim):
     assert rig.wait(lambda: int(counters().get("setpoints_rejected", 0)) >= 1
                     and int(counters().get("setpoints_clamped", 0)) >= 2, 5.0), counters()
     assert rig.diagnostics.messages[-1].status[0].level == DiagnosticStatus.WARN
+    assert rig.diagnostics.messages[-1].status[0].message == "bad setpoints seen (1 rejected, 2 clamped)"
     assert counters()["setpoints_rejected"] == "1" and counters()["setpoints_clamped"] == "2"  # per setpoint
     positions = np.array([m.position[1:] for m in rig.joints.messages])
     assert np.all(np.isfinite(positions))

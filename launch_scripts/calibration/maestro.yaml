@@ -6,9 +6,11 @@
 #   scale: a wide-angle servo that turns 180 deg (pi rad) per 1000 us = 4000 qus -> 4000 / pi = 1273.24 qus/rad
 #   right (direction +1): neutral must satisfy neutral - 0.175 * 1273.24 >= 3968, i.e. neutral >= 3991;
 #     neutral 4000 qus (1000 us) would leave only 0.025 rad below the start pose, so take 4200 (1050 us):
-#     -0.175 rad -> 4200 - 223 = 3977;  0 -> 4200;  160 deg -> 4200 + 3556 = 7756;  2.9 rad -> 4200 + 3692 = 7892
+#     -0.175 rad -> 4200 - 222.8 = 3977.2, sent as 3978 (rounded inwards: 3977 is -0.175144 rad, past the limit);
+#     0 -> 4200;  160 deg -> 4200 + 3556 = 7756;  2.9 rad -> 4200 + 3692 = 7892
 #   left (mirrored, direction -1): the mirror image in the range, neutral = 3968 + 8000 - 4200 = 7768 (1942 us):
-#     -0.175 rad -> 7768 + 223 = 7991;  0 -> 7768;  160 deg -> 7768 - 3556 = 4212;  2.9 rad -> 7768 - 3692 = 4076
+#     -0.175 rad -> 7768 + 222.8 = 7990.8, sent as 7990 (inwards);  0 -> 7768;
+#     160 deg -> 7768 - 3556 = 4212;  2.9 rad -> 7768 - 3692 = 4076
 backend: maestro
 device_range: [3968, 8000]   # the Maestro's default channel min/max, 992..2000 us
 safe_pose:                   # rad: the stroke-start pose (wings up)

@@ -1,6 +1,6 @@
 # The rig microcontroller (docs/rig-protocol.md). Device units: micro-radians in the firmware's
 # joint frame, which is already the package's joint convention for both wings: each wing angle is
-# measured FROM THE STROKE-START POSE, down-stroke positive (model.md; RollState, DownstrokeProfile,
+# measured FROM THE STROKE-START POSE, down-stroke positive (docs/model.md; RollState, DownstrokeProfile,
 # StrokePlayer, sim). A stroke goes 0 -> sweep, the sweep at most 160 deg = 2.793 rad.
 backend: rig
 safe_pose:                   # rad: the stroke-start pose (wings up, at rest)

@@ -5,6 +5,19 @@ std_msgs/Header header
 # The RollCommand id the flown profile answered (DownstrokeProfile.command_id).
 uint32 command_id
 
+# What became of the stroke, one of:
+#   "flown"       it ran to its end; the fields below describe it.
+#   "interrupted" it was cut short (e-stop, link lost, device restarted, driver deactivated or shut down);
+#                 flown_roll is the roll up to the cut (NaN if not measurable), reason says what cut it.
+#   "refused"     it was never started: the profile describes no stroke a rig may fly (e.g. a stroke_duration
+#                 outside what the planner can produce) or the rig could not take it; reason says why. The roll
+#                 fields are NaN.
+#   "superseded"  it was waiting in the rig's queue and never started: a newer profile replaced it, or ~/reset or
+#                 the e-stop emptied the queue (see the README's "Queueing"); the roll fields are NaN.
+string status
+# Why a stroke was not "flown" (empty when it was).
+string reason
+
 # Roll angles [rad], REP 103 (+ is a right bank), all measured from the body's roll at the stroke start.
 # requested: what the command asked for; predicted: what the planner's model said the profile gives;
 # flown: what the rig did.
@@ -18,6 +31,8 @@ float64 roll_error
 float64 final_roll_rate
 
 # Largest difference between commanded and achieved wing angle over the stroke [rad] (0 with ideal servos).
+# NaN where the servos report no position of their own (Pololu Maestro: its positions are the commanded ones) or
+# when the stroke was not flown.
 float64 max_wing_tracking_error
 
 # The servo model the wings were flown with ("ideal", "lag") or "hardware".

@@ -7,11 +7,19 @@ limits before it encodes, so no backend can put an unchecked setpoint on the wir
 Call pattern from a timer: ``poll()`` (reconnect, read, keep-alive), then ``send_setpoints(...)``
 and ``read_telemetry()``. Only ``open()`` and the re-handshake after a reconnect wait for the device
 (at most ``handshake_timeout``).
+
+Every handshake starts a new device *session* (:attr:`ServoBackend.session`): after a reconnect, a device restart
+or an e-stop release the device's state may have changed, so the streamer treats a stroke that spans two sessions
+as interrupted. Where the device reports its servos' positions (Dynamixel, rig) the limiter restarts from them;
+where it cannot (the Maestro reports only its own targets, 0 after an e-stop, a serial timeout or a restart) the
+limiter keeps the last position it commanded, so the first motion after the loss is a limited one from where the
+servos were last sent, never a jump from the safe pose.
 """
 
 from __future__ import annotations
 
 import abc
+import math
 import time
 from dataclasses import dataclass
 from typing import Callable, ClassVar
@@ -125,23 +133,35 @@ class ServoBackend(abc.ABC):
         self._last_rx = 0.0
         self._last_query = 0.0
         self._telemetry: Telemetry | None = None
+        self.session = 0
         self.frames_sent = 0
         self.frames_received = 0
         self.timeouts = 0
         self.device_errors = 0
 
     # ---- lifecycle -------------------------------------------------------------------------
-    def open(self, *, port: str, baud: int) -> None:
+    def open(self, *, port: str, baud: int, allow_loopback: bool = False) -> None:
         """Open ``port`` at ``baud`` and check the device (handshake).
+
+        Parameters
+        ----------
+        port
+            Device path (:func:`~rollflap_ros.hardware.serial_link.check_port`).
+        baud
+            Baud rate, bit/s.
+        allow_loopback
+            Accept pyserial's ``loop://`` (tests only; no other URL is opened).
 
         Raises
         ------
+        ValueError
+            ``port`` is not a device path (a URL, empty).
         serial.SerialException
-            The port cannot be opened.
+            The port cannot be opened, or is not a character device.
         DeviceTimeout, DeviceError
             The device is silent or answers wrongly; the port is closed again.
         """
-        self._link = SerialLink(port=port, baud=baud, clock=self._clock)
+        self._link = SerialLink(port=port, baud=baud, clock=self._clock, allow_loopback=allow_loopback)
         self._link.open()
         try:
             self.handshake()
@@ -150,15 +170,23 @@ class ServoBackend(abc.ABC):
             raise
 
     def handshake(self) -> None:
-        """(Re-)check the device and restart the limiter from the servos' reported positions (so the first
-        setpoint ramps from where they are). A latched e-stop stays latched: see :meth:`clear_estop`."""
+        """(Re-)check the device, start a new :attr:`session` and restart the limiter from the servos' reported
+        positions, so the first setpoint ramps from where they are. A joint whose position the device cannot report
+        keeps the limiter's last commanded position (see the module docstring). A latched e-stop stays latched: see
+        :meth:`clear_estop`."""
         link = self._require_link()
         link.reset_input()
         self._reset_parsers()
         self._telemetry = None
+        self.session += 1
         right, left = self._handshake(link)
-        self.limiter.reset(right=right, left=left)
+        last = self.limiter.last
+        self.limiter.reset(right=last[0] if right is None else right, left=last[1] if left is None else left)
         self._last_rx = self._last_query = self._clock()
+        if self._estopped:
+            # A reconnect to a device that restarted, or whose handshake releases its own latch (the rig's HELLO):
+            # cut it again at once, so the e-stop holds on the device too, not only here.
+            self._send(self._estop_bytes())
 
     def clear_estop(self) -> None:
         """Check the device again (:meth:`handshake`) and release a latched e-stop.
@@ -166,11 +194,15 @@ class ServoBackend(abc.ABC):
         Only an explicit call releases it: a reconnect re-handshakes but keeps the latch, so a replugged or
         rebooted device does not start moving after an e-stop.
         """
-        self.handshake()
         self._estopped = False
+        try:
+            self.handshake()
+        except Exception:
+            self._estopped = True
+            raise
 
     def close(self) -> None:
-        """Close the port (no safe pose is sent: call :meth:`safe_pose` first if wanted)."""
+        """Close the port (nothing is sent: park first with :meth:`step_to_safe_pose` if wanted)."""
         if self._link is not None:
             self._link.close()
 
@@ -218,12 +250,36 @@ class ServoBackend(abc.ABC):
             self._write_limited(limited, sample_time=self._clock() if sample_time is None else sample_time)
         return limited
 
-    def safe_pose(self) -> LimitedSetpoint:
-        """Send the calibration's safe pose now (the watchdog / deactivate action)."""
-        limited = self.limiter.safe_pose()
-        if not self._estopped:
-            self._write_limited(limited, sample_time=self._clock())
-        return limited
+    def step_to_safe_pose(self, *, dt: float, speed: float | None = None,
+                          sample_time: float | None = None) -> LimitedSetpoint:
+        """Send one limited step towards the calibration's safe pose (parking).
+
+        Parameters
+        ----------
+        dt
+            Time since the previous setpoint, s (> 0).
+        speed
+            Wing speed to park at, rad/s (> 0); None for the calibrated speed limit. The limiter caps it at the
+            speed limit either way: the wings are never sent to the safe pose in one jump.
+        sample_time
+            As for :meth:`send_setpoints`.
+
+        Returns
+        -------
+        LimitedSetpoint
+            What was (or, with the link down or e-stop latched, would have been) sent.
+        """
+        target = self.calibration.safe_pose
+        if speed is not None:
+            if not (math.isfinite(speed) and speed > 0.0):
+                raise ValueError(f"step_to_safe_pose: speed must be finite and > 0 rad/s, got {speed!r}")
+            step = speed * min(dt, self.limiter.max_step_time)
+            target = tuple(q + min(max(goal - q, -step), step) for q, goal in zip(self.limiter.last, target))
+        return self.send_setpoints(right=target[0], left=target[1], dt=dt, sample_time=sample_time)
+
+    def at_safe_pose(self) -> bool:
+        """Whether the last limited setpoint is the safe pose."""
+        return self.limiter.last == tuple(self.calibration.safe_pose)
 
     def estop(self) -> None:
         """Cut the servos (backend-specific) and latch: setpoints are not sent until
@@ -304,8 +360,9 @@ class ServoBackend(abc.ABC):
         self._send(self._setpoint_bytes(right, left, sample_time=sample_time))
 
     @abc.abstractmethod
-    def _handshake(self, link: SerialLink) -> tuple[float, float]:
-        """Check the device; return the servos' current (right, left) positions in rad."""
+    def _handshake(self, link: SerialLink) -> tuple[float | None, float | None]:
+        """Check the device; return the servos' current (right, left) positions in rad, None for a joint whose
+        position the device cannot report (the limiter then keeps its last commanded position)."""
 
     @abc.abstractmethod
     def _setpoint_bytes(self, right: int, left: int, *, sample_time: float) -> bytes:

@@ -1,6 +1,6 @@
 """Per-servo calibration and the one limit check every setpoint passes before it is encoded.
 
-Joint angles are radians, "down-stroke positive" for each wing (model.md). A calibration maps a
+Joint angles are radians, "down-stroke positive" for each wing (docs/model.md). A calibration maps a
 joint angle to the device's own unit (Maestro quarter-microseconds, Dynamixel position ticks, rig
 link micro-radians)::
 
@@ -25,6 +25,9 @@ YAML layout (see ``launch_scripts/calibration/*.yaml``)::
 from __future__ import annotations
 
 import math
+import os
+import re
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -47,6 +50,12 @@ BACKENDS: tuple[str, ...] = ("maestro", "dynamixel", "rig")
 
 # Floating-point slack when checking that an already-limited angle is inside its limits.
 _LIMIT_SLACK = 1e-9
+# Largest calibration file read [bytes]: a real one is a few hundred bytes; a parameter naming a huge file (or a
+# device such as /dev/zero) must not make the driver read it.
+MAX_FILE_BYTES = 64 * 1024
+# A value from the file is shown in a message only when it is a number or a short word: a calibration_file parameter
+# may name any readable file, whose content must not reach a log (/rosout).
+_WORD = re.compile(r"[A-Za-z0-9_.+-]{1,32}")
 
 
 @dataclass(frozen=True)
@@ -81,13 +90,18 @@ class JointCalibration:
     max_speed: float
 
     def to_device(self, angle: float) -> int:
-        """Convert an already-limited joint angle (rad) to device units (rounded to int).
+        """Convert an already-limited joint angle [rad] to device units, rounded to the nearest integer that maps
+        inside the angle limits.
+
+        Rounding to the nearest unit alone can leave the limits: -0.175 rad at 1273.24 units/rad from 4200 is
+        3977.18 units, and 3977 is -0.175144 rad. A value whose nearest unit maps outside is rounded inwards instead,
+        so ``from_device(to_device(a))`` is always within [min_angle, max_angle].
 
         Raises
         ------
         ValueError
             If ``angle`` is not finite or lies outside the angle limits: only setpoints that came
-            out of :class:`SetpointLimiter` may be encoded.
+            out of :class:`SetpointLimiter` may be encoded; or if no device unit maps inside the limits.
         """
         if not math.isfinite(angle) or not (
             self.min_angle - _LIMIT_SLACK <= angle <= self.max_angle + _LIMIT_SLACK
@@ -96,7 +110,16 @@ class JointCalibration:
                 f"{self.name}: angle {angle!r} rad is outside [{self.min_angle}, {self.max_angle}]; "
                 "pass setpoints through SetpointLimiter before encoding"
             )
-        return int(round(self.neutral + self.direction * self.scale * angle))
+        units = int(round(self.neutral + self.direction * self.scale * angle))
+        # One unit towards the inside: +direction raises the angle.
+        if self.from_device(units) < self.min_angle:
+            units += self.direction
+        elif self.from_device(units) > self.max_angle:
+            units -= self.direction
+        if not self.min_angle <= self.from_device(units) <= self.max_angle:
+            raise ValueError(f"{self.name}: no device unit maps inside the limits [{self.min_angle}, "
+                             f"{self.max_angle}] rad near {angle!r} rad (limits narrower than one unit?)")
+        return units
 
     def from_device(self, value: int) -> float:
         """Convert device units to a joint angle in rad (down-stroke positive)."""
@@ -131,6 +154,19 @@ class Calibration:
         return (self.right, self.left)
 
 
+def _shown(value: Any) -> str:
+    """How a value read from the file appears in a message: numbers and short words as they are, nothing else."""
+    if isinstance(value, (bool, int, float)) or value is None:
+        return repr(value)
+    if isinstance(value, str) and _WORD.fullmatch(value):
+        return repr(value)
+    return f"a {type(value).__name__}"
+
+
+def _keys(keys: set) -> str:
+    return "[" + ", ".join(_shown(k) for k in sorted(keys, key=str)) + "]"
+
+
 def _require(mapping: Mapping[str, Any], key: str, where: str) -> Any:
     if not isinstance(mapping, Mapping) or key not in mapping:
         raise ValueError(f"calibration: missing key '{where}{key}'")
@@ -139,22 +175,22 @@ def _require(mapping: Mapping[str, Any], key: str, where: str) -> Any:
 
 def _number(value: Any, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"calibration: '{key}' must be a finite number, got {value!r}")
+        raise ValueError(f"calibration: '{key}' must be a finite number, got {_shown(value)}")
     return float(value)
 
 
 def _integer(value: Any, key: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"calibration: '{key}' must be an integer, got {value!r}")
+        raise ValueError(f"calibration: '{key}' must be an integer, got {_shown(value)}")
     return value
 
 
 def _pair(value: Any, key: str) -> tuple[float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise ValueError(f"calibration: '{key}' must be a list [min, max], got {value!r}")
+        raise ValueError(f"calibration: '{key}' must be a list [min, max], got {_shown(value)}")
     low, high = (_number(v, key) for v in value)
     if not low < high:
-        raise ValueError(f"calibration: '{key}' needs min < max, got {value!r}")
+        raise ValueError(f"calibration: '{key}' needs min < max, got [{low!r}, {high!r}]")
     return low, high
 
 
@@ -177,7 +213,7 @@ def _joint(name: str, raw: Any) -> JointCalibration:
         raise ValueError(f"calibration: '{where}max_speed' must be > 0 rad/s, got {max_speed}")
     unknown = set(raw) - {"channel", "neutral", "scale", "direction", "limits", "max_speed"}
     if unknown:
-        raise ValueError(f"calibration: unknown key(s) {sorted(unknown)} under 'joints.{name}'")
+        raise ValueError(f"calibration: unknown key(s) {_keys(unknown)} under 'joints.{name}'")
     return JointCalibration(
         name=name,
         channel=channel,
@@ -202,13 +238,13 @@ def calibration_from_dict(raw: Any) -> Calibration:
         raise ValueError("calibration: top level must be a mapping")
     backend = _require(raw, "backend", "")
     if backend not in BACKENDS:
-        raise ValueError(f"calibration: 'backend' must be one of {BACKENDS}, got {backend!r}")
+        raise ValueError(f"calibration: 'backend' must be one of {BACKENDS}, got {_shown(backend)}")
     joints_raw = _require(raw, "joints", "")
     if not isinstance(joints_raw, Mapping):
         raise ValueError("calibration: 'joints' must be a mapping")
     unknown = set(joints_raw) - set(JOINT_NAMES)
     if unknown:
-        raise ValueError(f"calibration: unknown joint(s) {sorted(unknown)}; expected {JOINT_NAMES}")
+        raise ValueError(f"calibration: unknown joint(s) {_keys(unknown)}; expected {JOINT_NAMES}")
     right, left = (_joint(name, _require(joints_raw, name, "joints.")) for name in JOINT_NAMES)
     if right.channel == left.channel:
         raise ValueError("calibration: 'joints.*.channel' must differ between the two wings")
@@ -245,17 +281,48 @@ def calibration_from_dict(raw: Any) -> Calibration:
 def load_calibration(path: str | Path) -> Calibration:
     """Load and validate a calibration YAML file.
 
+    Only a regular file of at most :data:`MAX_FILE_BYTES` is read. No message quotes the file: a YAML error names
+    the file, the line and the column; a validation error names the key (and shows a value only when it is a number
+    or a short word).
+
     Raises
     ------
     ValueError
         If the file cannot be read or parsed, or fails validation (message names the key).
     """
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        # O_NONBLOCK: opening a FIFO (or a device) that nobody writes would otherwise block the caller for ever.
+        with os.fdopen(os.open(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as handle:
+            info = os.fstat(handle.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise ValueError(f"calibration: cannot read {path}: not a regular file")
+            if info.st_size > MAX_FILE_BYTES:
+                raise ValueError(f"calibration: cannot read {path}: {info.st_size} bytes, a calibration has at "
+                                 f"most {MAX_FILE_BYTES}")
+            data = handle.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ValueError(f"calibration: cannot read {path}: {exc.strerror or type(exc).__name__}") from exc
+    if len(data) > MAX_FILE_BYTES:
+        raise ValueError(f"calibration: cannot read {path}: more than {MAX_FILE_BYTES} bytes")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"calibration: cannot read {path}: not UTF-8 text (byte {exc.start})") from None
+    try:
         raw = yaml.safe_load(text)
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"calibration: cannot read {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ValueError(f"calibration: cannot read {path}: {_yaml_error(exc)}") from None
     return calibration_from_dict(raw)
+
+
+def _yaml_error(exc: yaml.YAMLError) -> str:
+    """Where and what the YAML error is, without the text around it (pyyaml's message quotes the line)."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    problem = getattr(exc, "problem", None) or ""
+    # Quoted parts of the problem are text from the file (a character, an alias, a tag): leave them out.
+    problem = re.sub(r"'[^']*'|\"[^\"]*\"", "...", problem)
+    return f"not valid YAML ({type(exc).__name__}{where}{': ' + problem if problem else ''})"
 
 
 @dataclass(frozen=True)
@@ -286,7 +353,8 @@ class SetpointLimiter:
     """The one limit check: angle limits, speed limit, non-finite rejection.
 
     It starts at the calibration's safe pose (call :meth:`reset` with measured positions when
-    the servos report them), so the first step is rate limited too.
+    the servos report them), so the first step is rate limited too. Nothing here jumps: the only way to a new pose
+    is :meth:`limit`, one speed-limited step at a time (:meth:`reset` says where the servos already are).
 
     Parameters
     ----------
@@ -317,6 +385,11 @@ class SetpointLimiter:
         """The last limited (right, left) setpoint in rad."""
         return (self._last[0], self._last[1])
 
+    @property
+    def max_step_time(self) -> float:
+        """Longest time one step may count for the speed limit, s."""
+        return self._max_step_time
+
     def reset(self, *, right: float, left: float) -> LimitedSetpoint:
         """Restart from a known pose (rad), e.g. the servos' measured positions.
 
@@ -332,13 +405,6 @@ class SetpointLimiter:
             flags["angle_clamped"] |= clamped != value
             self._last[index] = clamped
         return LimitedSetpoint(self._last[0], self._last[1], **flags)
-
-    def safe_pose(self) -> LimitedSetpoint:
-        """Jump to the safe pose (rad) and restart the rate limit from it.
-
-        Used by the watchdog and by deactivation: the servo's own slew carries it there.
-        """
-        return self.reset(right=self._safe_pose[0], left=self._safe_pose[1])
 
     def limit(self, *, right: float, left: float, dt: float) -> LimitedSetpoint:
         """Limit a requested setpoint pair.

@@ -22,6 +22,7 @@ from typing import Iterable, Mapping, Sequence
 from rollflap_ros.hardware.crc import crc16
 
 __all__ = [
+    "ADDR_BUS_WATCHDOG",
     "ADDR_GOAL_POSITION",
     "ADDR_PRESENT_POSITION",
     "ADDR_TORQUE_ENABLE",
@@ -41,6 +42,7 @@ __all__ = [
     "sync_write_goal_position",
     "unstuff",
     "write",
+    "write_bus_watchdog",
     "write_torque_enable",
 ]
 
@@ -48,6 +50,16 @@ HEADER = b"\xff\xff\xfd\x00"
 BROADCAST_ID = 0xFE
 MAX_ID = 0xFC
 ADDR_TORQUE_ENABLE = 64   # 1 byte
+# Bus Watchdog (RAM, 1 byte, firmware v38+): 0 = off and clears a watchdog error, 1..127 = on, in units of 20 ms;
+# the servo sets it to -1 (0xFF) when no instruction packet came for that long with torque on: it stops, and its goal
+# values (Goal Position among them) are read-only until 0 is written (ROBOTIS e-Manual, X series control table).
+ADDR_BUS_WATCHDOG = 98
+BUS_WATCHDOG_UNIT = 0.02  # s per unit
+BUS_WATCHDOG_MAX = 127
+BUS_WATCHDOG_ERROR = 0xFF  # -1 as the register's byte
+# Status packet error field (low 7 bits; bit 7 is the hardware alert flag).
+ERROR_INSTRUCTION = 0x02
+ERROR_DATA_RANGE = 0x04
 ADDR_GOAL_POSITION = 116  # 4 bytes
 ADDR_PRESENT_POSITION = 132  # 4 bytes
 # The largest packet this project sends or reads is < 64 bytes; a corrupted length field must
@@ -115,6 +127,13 @@ def write(*, dxl_id: int, address: int, data: bytes) -> bytes:
 def write_torque_enable(*, dxl_id: int, enable: bool) -> bytes:
     """Write Torque Enable (address 64, 1 byte)."""
     return write(dxl_id=dxl_id, address=ADDR_TORQUE_ENABLE, data=bytes((1 if enable else 0,)))
+
+
+def write_bus_watchdog(*, dxl_id: int, units: int) -> bytes:
+    """Write Bus Watchdog (address 98, 1 byte): ``units`` x 20 ms, 1..127; 0 turns it off and clears its error."""
+    if isinstance(units, bool) or not isinstance(units, int) or not 0 <= units <= BUS_WATCHDOG_MAX:
+        raise ValueError(f"Dynamixel: Bus Watchdog must be an integer 0..{BUS_WATCHDOG_MAX} (x 20 ms), got {units!r}")
+    return write(dxl_id=dxl_id, address=ADDR_BUS_WATCHDOG, data=bytes((units,)))
 
 
 def sync_write(*, address: int, length: int, data: Mapping[int, bytes]) -> bytes:

@@ -3,10 +3,20 @@
 The bus is half-duplex: the host must not talk while servos answer. Each setpoint goes out as a
 Sync Write followed by a Sync Read, and the next setpoint first waits (at most ``reply_timeout``)
 for the previous Sync Read's status packets.
+
+Bus Watchdog: the handshake sets each servo's Bus Watchdog (address 98) to ``bus_watchdog``, so when the host stops
+talking (a crash, a pulled cable) the servos stop where they are, torque on, and refuse goal positions until a new
+handshake clears the watchdog (writes 0). A pause of the host's own packets longer than half of it (a stalled
+process) may have tripped it: the next :meth:`DynamixelBackend.poll` or setpoint re-handshakes first (a new device
+session, the limiter restarted from the measured positions). An X-series servo has no watchdog that parks it.
+
+E-stop: Torque Enable 0, broadcast. A handshake while the e-stop is latched (a reconnect) leaves the torque off;
+only :meth:`~rollflap_ros.hardware.backend.ServoBackend.clear_estop` turns it on again.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -26,6 +36,10 @@ class DynamixelBackend(ServoBackend):
     ----------
     reply_timeout
         Longest wait for outstanding Sync Read replies before the next transmission, s.
+    bus_watchdog
+        Bus Watchdog the handshake sets, s: rounded up to 20 ms steps, at most 2.54 s; 0 leaves it off. It must be
+        longer than the longest pause between the host's packets in normal streaming (a stream period, the
+        keep-alive period).
     **kwargs
         :class:`~rollflap_ros.hardware.backend.ServoBackend` parameters.
 
@@ -33,16 +47,29 @@ class DynamixelBackend(ServoBackend):
     ----------
     model_numbers
         ``{id: model number}`` from the handshake's Ping replies.
+    bus_watchdog_units
+        What the handshake wrote to Bus Watchdog (x 20 ms), 0 if off; also 0 after a servo refused it (firmware
+        before v38 has no Bus Watchdog).
+    pause_rehandshakes
+        Re-handshakes after a pause of the host's packets long enough to have tripped the Bus Watchdog.
     """
 
     name = "dynamixel"
     provides_feedback = True
 
-    def __init__(self, *, reply_timeout: float = 0.005, **kwargs: Any) -> None:
+    def __init__(self, *, reply_timeout: float = 0.005, bus_watchdog: float = 0.5, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         if not reply_timeout > 0:
             raise ValueError(f"DynamixelBackend: reply_timeout must be > 0 s, got {reply_timeout!r}")
+        longest = dynamixel.BUS_WATCHDOG_MAX * dynamixel.BUS_WATCHDOG_UNIT
+        if not (math.isfinite(bus_watchdog) and 0.0 <= bus_watchdog <= longest + 1e-9):
+            raise ValueError(f"DynamixelBackend: bus_watchdog must be within [0, {longest:g}] s, got {bus_watchdog!r}")
         self._reply_timeout = reply_timeout
+        self._watchdog_wanted = min(dynamixel.BUS_WATCHDOG_MAX,
+                                    math.ceil(bus_watchdog / dynamixel.BUS_WATCHDOG_UNIT - 1e-9))
+        self.bus_watchdog_units = 0
+        self.pause_rehandshakes = 0
+        self._last_tx = -math.inf
         self._ids = tuple(joint.channel for joint in self.calibration.joints)
         self._reader = PacketReader()
         self._replies: dict[int, dynamixel.Packet] = {}
@@ -51,29 +78,61 @@ class DynamixelBackend(ServoBackend):
         self._asked_at = 0.0
         self.model_numbers: dict[int, int] = {}
 
-    def _exchange(self, link: SerialLink, packet: bytes, ids: tuple[int, ...], what: str) -> None:
+    def _exchange(self, link: SerialLink, packet: bytes, ids: tuple[int, ...], what: str, *, params: int,
+                  allowed_error: int | None = None) -> bool:
+        """Send ``packet`` and wait for every ID's status with ``params`` parameter bytes; False if one answered
+        ``allowed_error``, DeviceError if one answered another error.
+
+        A status of another length is a late answer to an earlier request (a keep-alive Sync Read in flight when the
+        handshake began): it is not taken for this one's, which follows it.
+        """
         self._replies.clear()
         self._send(packet)
-        self._wait_for(link, lambda: all(i in self._replies for i in ids), what)
+
+        def answered(dxl_id: int) -> bool:
+            reply = self._replies.get(dxl_id)
+            return reply is not None and (len(reply.params) == params or bool(reply.error))
+
+        self._wait_for(link, lambda: all(answered(i) for i in ids), what)
+        accepted = True
         for dxl_id in ids:
             error = self._replies[dxl_id].error
-            if error:
+            if error and allowed_error is not None and error & 0x7F == allowed_error:
+                accepted = False
+            elif error:
                 raise DeviceError(f"dynamixel: ID {dxl_id} answered {what} with error 0x{error:02x}")
+        return accepted
 
     def _handshake(self, link: SerialLink) -> tuple[float, float]:
         self._awaiting.clear()
         for dxl_id in self._ids:
-            self._exchange(link, dynamixel.ping(dxl_id=dxl_id), (dxl_id,), f"Ping reply (ID {dxl_id})")
+            self._exchange(link, dynamixel.ping(dxl_id=dxl_id), (dxl_id,), f"Ping reply (ID {dxl_id})", params=3)
             params = self._replies[dxl_id].params
             if len(params) != 3:
                 raise DeviceError(f"dynamixel: ID {dxl_id} Ping reply has {len(params)} parameters, expected 3")
             self.model_numbers[dxl_id] = params[0] | (params[1] << 8)
+        # Bus Watchdog 0 first: it clears a watchdog that fired while the host was away (goals are read-only until
+        # then). A servo without one (firmware < v38) refuses the address: it is left off, and said so.
+        watchdog = self._watchdog_wanted
         for dxl_id in self._ids:
-            self._exchange(link, dynamixel.write_torque_enable(dxl_id=dxl_id, enable=True), (dxl_id,),
-                           f"Torque Enable reply (ID {dxl_id})")
+            if watchdog and not self._exchange(link, dynamixel.write_bus_watchdog(dxl_id=dxl_id, units=0), (dxl_id,),
+                                               f"Bus Watchdog reply (ID {dxl_id})", params=0,
+                                               allowed_error=dynamixel.ERROR_DATA_RANGE):
+                watchdog = 0
+        # With the e-stop latched (a reconnect) the torque stays off: turning it on would drive the servo back to a
+        # goal it was given before the e-stop, at its own speed.
+        for dxl_id in self._ids:
+            self._exchange(link, dynamixel.write_torque_enable(dxl_id=dxl_id, enable=not self.estopped), (dxl_id,),
+                           f"Torque Enable reply (ID {dxl_id})", params=0)
+        for dxl_id in self._ids:
+            if watchdog and not self._exchange(link, dynamixel.write_bus_watchdog(dxl_id=dxl_id, units=watchdog),
+                                               (dxl_id,), f"Bus Watchdog reply (ID {dxl_id})", params=0,
+                                               allowed_error=dynamixel.ERROR_DATA_RANGE):
+                watchdog = 0
+        self.bus_watchdog_units = watchdog
         self._positions.clear()
         self._exchange(link, dynamixel.sync_read_present_position(ids=self._ids), self._ids,
-                       "Present Position replies")
+                       "Present Position replies", params=4)
         right, left = (joint.from_device(self._replies[joint.channel].position())
                        for joint in self.calibration.joints)
         return right, left
@@ -92,6 +151,41 @@ class DynamixelBackend(ServoBackend):
     def _write_limited(self, limited: LimitedSetpoint, *, sample_time: float) -> None:
         self._settle_bus()
         super()._write_limited(limited, sample_time=sample_time)
+
+    def _send(self, data: bytes) -> bool:
+        sent = super()._send(data)
+        if sent:
+            self._last_tx = self._clock()
+        return sent
+
+    def _revive_after_pause(self) -> bool:
+        """Re-handshake if the host's packets paused long enough to have tripped the Bus Watchdog; False if the
+        re-handshake failed (the link is then marked down and reconnects)."""
+        link = self._require_link()
+        if not self.bus_watchdog_units or link.state is not LinkState.CONNECTED:
+            return True
+        pause = self._clock() - self._last_tx
+        if pause <= 0.5 * self.bus_watchdog_units * dynamixel.BUS_WATCHDOG_UNIT:
+            return True
+        self.pause_rehandshakes += 1
+        try:
+            self.handshake()
+        except DeviceError as exc:
+            link.mark_down(f"handshake after a {pause:.3f} s pause (Bus Watchdog) failed: {exc}")
+            return False
+        return True
+
+    def poll(self) -> None:
+        """As :meth:`ServoBackend.poll`, re-handshaking first after a pause that may have tripped the Bus Watchdog."""
+        if self._revive_after_pause():
+            super().poll()
+
+    def send_setpoints(self, *, right: float, left: float, dt: float,
+                       sample_time: float | None = None) -> LimitedSetpoint:
+        """As :meth:`ServoBackend.send_setpoints`, re-handshaking first after a pause that may have tripped the Bus
+        Watchdog (the limiter then restarts from the measured positions)."""
+        self._revive_after_pause()
+        return super().send_setpoints(right=right, left=left, dt=dt, sample_time=sample_time)
 
     def _sync_read(self) -> bytes:
         self._awaiting = set(self._ids)

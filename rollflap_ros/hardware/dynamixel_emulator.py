@@ -1,4 +1,10 @@
-"""Dynamixel X-series servos on a pty (Protocol 2.0): Ping, Read, Write, Sync Read/Write."""
+"""Dynamixel X-series servos on a pty (Protocol 2.0): Ping, Read, Write, Sync Read/Write, Bus Watchdog.
+
+Bus Watchdog (address 98, as the X-series e-Manual describes it): with torque on and a value of 1..127, no instruction
+packet on the bus for value x 20 ms sets it to -1 (0xFF); the servo stops where it is (goal := present position) and
+its Goal Position is read-only (a Write of it is answered with a Data Range Error, a Sync Write of it ignored) until
+0 is written to it.
+"""
 
 from __future__ import annotations
 
@@ -7,8 +13,9 @@ import struct
 from typing import Sequence
 
 from rollflap_ros.hardware import dynamixel
-from rollflap_ros.hardware.dynamixel import (ADDR_GOAL_POSITION, ADDR_PRESENT_POSITION, ADDR_TORQUE_ENABLE,
-                                             BROADCAST_ID, Instruction, PacketReader)
+from rollflap_ros.hardware.dynamixel import (ADDR_BUS_WATCHDOG, ADDR_GOAL_POSITION, ADDR_PRESENT_POSITION,
+                                             ADDR_TORQUE_ENABLE, BROADCAST_ID, BUS_WATCHDOG_ERROR, BUS_WATCHDOG_MAX,
+                                             BUS_WATCHDOG_UNIT, ERROR_DATA_RANGE, Instruction, PacketReader)
 from rollflap_ros.hardware.pty_device import PtyDevice, common_arguments, run_from_command_line
 
 __all__ = ["DynamixelEmulator", "main"]
@@ -36,7 +43,9 @@ class DynamixelEmulator(PtyDevice):
     tables
         ``{id: control table bytearray}``.
     goal_log
-        ``(perf_counter time, {id: goal})`` per Sync Write received.
+        ``(perf_counter time, {id: goal})`` per Sync Write received (also the goals a tripped Bus Watchdog refused).
+    watchdog_trips
+        Times a Bus Watchdog fired (since construction).
     """
 
     def __init__(self, *, ids: Sequence[int] = (1, 2), initial_position: int = 2048,
@@ -47,6 +56,7 @@ class DynamixelEmulator(PtyDevice):
         self._model = model_number
         self.max_speed_units = max_speed_units
         self.goal_log: list[tuple[float, dict[int, int]]] = []
+        self.watchdog_trips = 0
         self.on_power_up()
 
     def on_power_up(self) -> None:
@@ -59,6 +69,7 @@ class DynamixelEmulator(PtyDevice):
             struct.pack_into("<i", table, ADDR_GOAL_POSITION, self._initial)
             self._exact[dxl_id] = float(self._initial)
         self._last_tick = None
+        self._last_packet: float | None = None
 
     def present(self, dxl_id: int) -> int:
         """Present position of ``dxl_id``, units."""
@@ -70,19 +81,31 @@ class DynamixelEmulator(PtyDevice):
     def torque(self, dxl_id: int) -> bool:
         return bool(self.tables[dxl_id][ADDR_TORQUE_ENABLE])
 
+    def bus_watchdog(self, dxl_id: int) -> int:
+        """Bus Watchdog register of ``dxl_id``: 0 off, 1..127 on (x 20 ms), -1 fired."""
+        return struct.unpack_from("<b", self.tables[dxl_id], ADDR_BUS_WATCHDOG)[0]
+
     def _reply(self, dxl_id: int, *, error: int = 0, params: bytes = b"") -> None:
         self.send(dynamixel.status(dxl_id=dxl_id, error=error, params=params))
 
-    def _write(self, dxl_id: int, address: int, data: bytes) -> None:
+    def _write(self, dxl_id: int, address: int, data: bytes) -> int:
+        """Apply a write; return the status error (0 = done)."""
         table = self.tables[dxl_id]
+        if address == ADDR_GOAL_POSITION and table[ADDR_BUS_WATCHDOG] == BUS_WATCHDOG_ERROR:
+            return ERROR_DATA_RANGE  # goal values are read-only after the Bus Watchdog fired
+        if address == ADDR_BUS_WATCHDOG and data and not (data[0] <= BUS_WATCHDOG_MAX):
+            return ERROR_DATA_RANGE
         # Goal writes are ignored with torque off, as on the real servo's EEPROM/RAM lock rules.
         if address == ADDR_GOAL_POSITION and not table[ADDR_TORQUE_ENABLE]:
-            return
+            return 0
         table[address:address + len(data)] = data
+        return 0
 
     def on_bytes(self, data: bytes, now: float) -> None:
         for packet in self.reader.feed(data):
             ins, params, target = packet.instruction, packet.params, packet.dxl_id
+            if ins != Instruction.STATUS:
+                self._last_packet = now
             addressed = [target] if target in self.tables else list(self.ids) if target == BROADCAST_ID else []
             if ins == Instruction.PING:
                 for dxl_id in addressed:
@@ -92,10 +115,9 @@ class DynamixelEmulator(PtyDevice):
                 self._reply(target, params=bytes(self.tables[target][address:address + length]))
             elif ins == Instruction.WRITE and addressed:
                 address = struct.unpack_from("<H", params)[0]
-                for dxl_id in addressed:
-                    self._write(dxl_id, address, params[2:])
+                errors = {dxl_id: self._write(dxl_id, address, params[2:]) for dxl_id in addressed}
                 if target != BROADCAST_ID:
-                    self._reply(target)
+                    self._reply(target, error=errors[target])
             elif ins == Instruction.SYNC_WRITE:
                 address, length = struct.unpack_from("<HH", params)
                 goals = {}
@@ -120,6 +142,12 @@ class DynamixelEmulator(PtyDevice):
         for dxl_id, table in self.tables.items():
             if not table[ADDR_TORQUE_ENABLE]:
                 continue
+            watchdog = table[ADDR_BUS_WATCHDOG]
+            if (1 <= watchdog <= BUS_WATCHDOG_MAX and self._last_packet is not None
+                    and now - self._last_packet > watchdog * BUS_WATCHDOG_UNIT):
+                table[ADDR_BUS_WATCHDOG] = BUS_WATCHDOG_ERROR
+                self.watchdog_trips += 1
+                struct.pack_into("<i", table, ADDR_GOAL_POSITION, int(round(self._exact[dxl_id])))  # stops here
             goal, exact = self.goal(dxl_id), self._exact[dxl_id]
             if self.max_speed_units <= 0:
                 exact = float(goal)

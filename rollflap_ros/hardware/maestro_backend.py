@@ -1,8 +1,14 @@
 """Pololu Maestro backend: hobby servos, commanded positions only.
 
 The Maestro cannot sense a hobby servo, so telemetry reports the commanded positions with
-``measured=False``. Its own serial timeout (set in the Maestro Control Center, not over serial)
-is the hardware watchdog: when commands stop, the servos go home and Get Errors reports bit 5.
+``measured=False``. Its own serial timeout (set in the Maestro Control Center, not over serial: no serial command
+sets it, so the driver cannot configure it) is the hardware watchdog: when commands stop, the servos go home and
+Get Errors reports bit 5.
+
+Loss of the servos' true position (an e-stop, a serial timeout to an "off" home, a Maestro restart): Get Position
+then reads 0 and the limiter keeps its last commanded position (see :meth:`MaestroBackend._handshake`). The
+handshake also sets each channel's Set Speed from the calibration's ``max_speed``, so the Maestro itself limits
+every move while its pulses are on.
 """
 
 from __future__ import annotations
@@ -61,7 +67,7 @@ class MaestroBackend(ServoBackend):
         self._requested_at = self._clock()
         return packet
 
-    def _handshake(self, link: SerialLink) -> tuple[float, float]:
+    def _handshake(self, link: SerialLink) -> tuple[float | None, float | None]:
         cal = self.calibration
         self.errors = MaestroError(0)
         self._send(self._request(Op.GET_ERRORS, self.encoder.get_errors()))
@@ -79,10 +85,13 @@ class MaestroBackend(ServoBackend):
         self._positions.clear()
         if len(positions) != 2:
             raise DeviceError("maestro: Get Position replies lost")
-        # Target 0 means "no pulses yet": the servo position is unknown, so start from the safe pose.
-        if 0 in positions:
-            return cal.safe_pose
-        return cal.right.from_device(positions[0]), cal.left.from_device(positions[1])
+        # Target 0 means "no pulses": after power-up, an e-stop or a serial timeout to an "off" home the servo is
+        # unpowered and stays about where it was last sent, which the Maestro no longer knows. None keeps the
+        # limiter's last commanded position (the safe pose before the first setpoint of this process), so the first
+        # pulse is a limited step from there; the Maestro applies no speed limit to the first pulse after "off",
+        # and starting from the safe pose instead made that first pulse a jump (0.83 rad in one 2 ms tick).
+        return tuple(None if value == 0 else joint.from_device(value)
+                     for joint, value in zip(cal.joints, positions))
 
     def _setpoint_bytes(self, right: int, left: int, *, sample_time: float) -> bytes:
         del sample_time  # the Maestro protocols have no time field: a target applies when it arrives

@@ -111,6 +111,12 @@ class PtyDevice(abc.ABC):
             self.on_power_up()
             self._plug()
 
+    def restart(self) -> None:
+        """Restart the device in place, the port staying open (a UART-attached controller's reset or brown-out):
+        its state restarts (power-up), the host sees no link loss."""
+        with self._lock:
+            self.on_power_up()
+
     @property
     def plugged(self) -> bool:
         return self._master is not None

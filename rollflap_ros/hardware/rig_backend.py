@@ -6,6 +6,11 @@ device watchdog stays fed. Protocol v2: every SETPOINT carries the host clock's 
 sampled at (``send_setpoints(sample_time=...)``), which the device uses to play the stream out on the
 host's time base, so the link's delay jitter does not move the wings in time (docs/rig-protocol.md,
 "Setpoint playout").
+
+A device that restarted in place (its controller reset, the port staying up) comes back unarmed and answers
+SETPOINT with ERROR NOT_ARMED: the next :meth:`RigBackend.poll` then handshakes again (a new device session, the
+limiter restarted from the measured wings), as after a reconnect. The rig's own watchdog (no SETPOINT or HEARTBEAT
+for its timeout: wings to the stroke-start pose) is the firmware's; the host cannot set it.
 """
 
 from __future__ import annotations
@@ -15,7 +20,7 @@ from typing import Any
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.backend import DeviceError, ServoBackend, Telemetry
 from rollflap_ros.hardware.riglink import FrameReader, MsgType, Role
-from rollflap_ros.hardware.serial_link import SerialLink
+from rollflap_ros.hardware.serial_link import LinkState, SerialLink
 
 __all__ = ["RigBackend"]
 
@@ -38,6 +43,8 @@ class RigBackend(ServoBackend):
         The last ERROR frame the device sent, or None.
     protocol_errors
         CRC-valid frames that would not decode (unknown type, wrong length or version).
+    restarts_detected
+        Handshakes made because the device answered NOT_ARMED (it restarted in place).
     """
 
     name = "rig"
@@ -54,6 +61,9 @@ class RigBackend(ServoBackend):
         self.last_error: riglink.ErrorReply | None = None
         self.last_telemetry_frame: riglink.Telemetry | None = None
         self.protocol_errors = 0
+        self.restarts_detected = 0
+        self._unarmed = False
+        self._hello_seq = 0
 
     @property
     def seq(self) -> int:
@@ -67,6 +77,8 @@ class RigBackend(ServoBackend):
 
     def _handshake(self, link: SerialLink) -> tuple[float, float]:
         self.device_hello = None
+        self._unarmed = False
+        self._hello_seq = self._seq
         self._send(self._frame(riglink.Hello(role=Role.HOST, telemetry_rate_hz=self._rate)))
         self._wait_for(link, lambda: self.device_hello is not None, "HELLO")
         hello = self.device_hello
@@ -93,6 +105,18 @@ class RigBackend(ServoBackend):
 
     def _estop_bytes(self) -> bytes:
         return self._frame(riglink.Estop(reason=1))
+
+    def poll(self) -> None:
+        """As :meth:`ServoBackend.poll`; a device that answered NOT_ARMED (restarted in place) is handshaken again."""
+        super().poll()
+        link = self._require_link()
+        if self._unarmed and link.state is LinkState.CONNECTED:
+            self._unarmed = False
+            self.restarts_detected += 1
+            try:
+                self.handshake()
+            except DeviceError as exc:
+                link.mark_down(f"handshake after the device restarted failed: {exc}")
 
     def heartbeat(self) -> None:
         """Send a HEARTBEAT now."""
@@ -123,6 +147,10 @@ class RigBackend(ServoBackend):
             elif isinstance(message, riglink.ErrorReply):
                 self.device_errors += 1
                 self.last_error = message
+                # Only for a frame sent after this session's HELLO: a reply to one sent before it is stale.
+                after_hello = 0 < ((message.ref_seq - self._hello_seq) & 0xFFFF) < 0x8000
+                if message.code == riglink.ErrorCode.NOT_ARMED and after_hello:
+                    self._unarmed = True
 
     def _reset_parsers(self) -> None:
         self._reader.clear()

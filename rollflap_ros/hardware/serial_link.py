@@ -2,17 +2,79 @@
 
 Nothing here blocks for long: :meth:`SerialLink.poll` makes at most one reconnect attempt when
 one is due, so a node timer can drive it.
+
+A port is a device path and nothing else: ``/dev/ttyACM0``, a ``/dev/serial/by-id/...`` link, an emulator's pty
+link. It is opened with :class:`serial.Serial` (never pyserial's ``serial_for_url``, whose URLs open sockets,
+``spy://`` log files and more), only after checking that it names a tty character device, and a name with a URL
+scheme (``socket://``, ``spy://``, ``rfc2217://``, ``loop://``) is refused with that reason. Only code, never a
+parameter, can ask for pyserial's ``loop://`` (``allow_loopback``, for tests).
 """
 
 from __future__ import annotations
 
 import enum
+import os
+import re
+import stat
 import time
 from typing import Callable
 
 import serial
 
-__all__ = ["LinkState", "SerialLink"]
+__all__ = ["LOOPBACK_URL", "LinkState", "SerialLink", "check_port", "is_tty_device"]
+
+# The one URL a SerialLink can be asked for, by code (tests), never by a port name.
+LOOPBACK_URL = "loop://"
+_SCHEME = re.compile(r"^([A-Za-z][A-Za-z0-9+.\-]*)://")
+
+
+# Character-device majors of serial ttys (Linux Documentation/admin-guide/devices.txt), for devices sysfs does not list
+# (Unix98 pty slaves, a container's /sys): 4 ttyS, 136-143 pty slaves, 166 ttyACM, 188 ttyUSB, 204 low-density serial
+# (ttyAMA, ...), 207 (ttymxc), 229 (hvc).
+_TTY_MAJORS = frozenset((4, *range(136, 144), 166, 188, 204, 207, 229))
+
+
+def is_tty_device(path: str) -> bool:
+    """Whether ``path`` (links followed) is a character device of the tty class, checked without opening it.
+
+    Opening is not harmless for every device (opening ``/dev/watchdog`` arms the machine's watchdog): sysfs says which
+    class a device belongs to; where it does not list the device, its major number must be a serial tty's.
+    """
+    try:
+        info = os.stat(path)
+    except (OSError, ValueError):
+        return False
+    if not stat.S_ISCHR(info.st_mode):
+        return False
+    major, minor = os.major(info.st_rdev), os.minor(info.st_rdev)
+    subsystem = f"/sys/dev/char/{major}:{minor}/subsystem"
+    if os.path.exists(subsystem):
+        return os.path.basename(os.path.realpath(subsystem)) == "tty"
+    return major in _TTY_MAJORS
+
+
+def check_port(port: str) -> None:
+    """Refuse a port name that is not a device path.
+
+    Parameters
+    ----------
+    port
+        The name given for the port.
+
+    Raises
+    ------
+    ValueError
+        ``port`` is empty, has a URL scheme (``socket://``, ``spy://``, ...) or contains a NUL character; the message
+        says which.
+    """
+    if not isinstance(port, str) or not port:
+        raise ValueError("port must be a non-empty device path (e.g. /dev/ttyACM0)")
+    scheme = _SCHEME.match(port)
+    if scheme:
+        raise ValueError(f"port {port!r} is a URL ({scheme.group(1)}://): only device paths are ports "
+                         "(e.g. /dev/ttyACM0, /dev/serial/by-id/...); pyserial URLs are not opened")
+    if "\0" in port:
+        raise ValueError("port must not contain a NUL character")
 
 
 class LinkState(str, enum.Enum):
@@ -27,7 +89,7 @@ class SerialLink:
     Parameters
     ----------
     port
-        Device path or pyserial URL (``/dev/ttyACM0``, ``loop://``, a pty path).
+        Device path (``/dev/ttyACM0``, a ``/dev/serial/by-id`` link, a pty link): see :func:`check_port`.
     baud
         Baud rate, bits/s (> 0).
     backoff_initial, backoff_max
@@ -36,6 +98,13 @@ class SerialLink:
         Longest a write may block, s; a device that stops draining counts a write failure.
     clock
         Monotonic clock in s (injectable for tests).
+    allow_loopback
+        Accept ``port=LOOPBACK_URL`` (pyserial's in-memory loopback, for tests); no other URL is ever opened.
+
+    Raises
+    ------
+    ValueError
+        ``port`` is not a device path (see :func:`check_port`), or a setting is out of range.
 
     Attributes
     ----------
@@ -47,9 +116,10 @@ class SerialLink:
 
     def __init__(self, *, port: str, baud: int, backoff_initial: float = 0.05,
                  backoff_max: float = 2.0, write_timeout: float = 0.5,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        if not port:
-            raise ValueError("SerialLink: port must be a non-empty path or URL")
+                 clock: Callable[[], float] = time.monotonic, allow_loopback: bool = False) -> None:
+        self._loopback = allow_loopback and port == LOOPBACK_URL
+        if not self._loopback:
+            check_port(port)
         if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:
             raise ValueError(f"SerialLink: baud must be a positive integer, got {baud!r}")
         if not 0 < backoff_initial <= backoff_max:
@@ -73,8 +143,24 @@ class SerialLink:
         self.last_error = ""
 
     def _connect(self) -> None:
-        self._serial = serial.serial_for_url(
-            self.port, baudrate=self.baud, timeout=0, write_timeout=self._write_timeout)
+        if self._loopback:
+            port = serial.serial_for_url(LOOPBACK_URL, baudrate=self.baud, timeout=0,
+                                         write_timeout=self._write_timeout)
+        else:
+            # Only a tty is opened (a serial port, a pty): not a regular file, a FIFO, a socket or another device
+            # that the name might point at. It is checked again once open, in case the name was re-pointed between.
+            os.stat(self.port)  # a missing port fails here, with its own reason (the reconnect loop waits for it)
+            if not is_tty_device(self.port):
+                raise serial.SerialException(f"{self.port} is not a serial device (not a tty character device)")
+            port = serial.Serial(self.port, baudrate=self.baud, timeout=0, write_timeout=self._write_timeout)
+            try:
+                opened_ok = stat.S_ISCHR(os.fstat(port.fileno()).st_mode) and os.isatty(port.fileno())
+            except (OSError, AttributeError):
+                opened_ok = False
+            if not opened_ok:
+                port.close()
+                raise serial.SerialException(f"{self.port} is not a serial device (not a tty character device)")
+        self._serial = port
         self.state = LinkState.CONNECTED
         self._backoff = self._backoff_initial
 

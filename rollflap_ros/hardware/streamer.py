@@ -1,4 +1,4 @@
-"""The driver's stream, tick by tick, without ROS: what goes to the servos, what each flown stroke achieved, and how
+"""The driver's stream, tick by tick, without ROS: what goes to the servos, what became of each stroke, and how
 well the stream keeps time.
 
 A :class:`SetpointStreamer` owns an opened :class:`~rollflap_ros.hardware.backend.ServoBackend` and a
@@ -7,15 +7,25 @@ its stream timer and :meth:`SetpointStreamer.take_stats` from its diagnostics ti
 they return into messages. Every time is host monotonic time in s; angles are rad (wings down-stroke positive, roll
 REP 103), rates rad/s.
 
-Per tick: while active, the player's setpoint (the safe pose when it has none: watchdog); after :meth:`deactivate`,
-the safe pose until a sent setpoint equals it ("parking"); otherwise, with the e-stop latched or the link not
-connected, nothing. Every setpoint passes the backend's limiter (angle and speed limits).
+Per tick: while active, the player's setpoint (the safe pose when it has none: watchdog, at the calibrated speed
+limit); after :meth:`deactivate`, one step towards the safe pose at ``park_speed`` until a sent setpoint equals it
+("parking"); otherwise, with the e-stop latched or the link not connected, nothing. Every setpoint passes the
+backend's limiter (angle and speed limits): nothing ever jumps to the safe pose.
+
+What becomes of each stroke (:class:`~rollflap_ros.model.flight.StrokeOutcome`, one per stroke, never none):
+
+* FLOWN: it ran to its end and ``result_delay`` later its result is released by :meth:`SetpointStreamer.tick`.
+* INTERRUPTED: it had started and was cut short: the e-stop or deactivation (returned by :meth:`estop`,
+  :meth:`deactivate`, :meth:`close`), or the link was lost or the device re-handshaked (a reconnect, a restart)
+  before its result was due (released by the next :meth:`tick`). ``flown_roll`` is the roll up to the cut within
+  one device session, NaN when the stroke spans two sessions (the roll encoder restarted with the device).
+* REFUSED: it had not started when the e-stop, deactivation or close dropped it.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -24,7 +34,7 @@ from rollflap_ros.hardware.backend import ServoBackend, Telemetry
 from rollflap_ros.hardware.calibration import LimitedSetpoint
 from rollflap_ros.hardware.serial_link import LinkState
 from rollflap_ros.hardware.stroke_player import Phase, StrokeEvent, StrokePlayer
-from rollflap_ros.model.flight import StrokeOutcome, StrokeTicket
+from rollflap_ros.model.flight import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome, StrokeTicket
 
 __all__ = ["SetpointStreamer", "StreamStats", "TickReport"]
 
@@ -44,10 +54,13 @@ class TickReport:
     events
         The player's stroke events of this tick ("started", "finished").
     results
-        Strokes whose ``result_delay`` ran out this tick. ``flown_roll`` [rad] is the roll at release minus the roll
+        Strokes whose ``result_delay`` ran out this tick (FLOWN), and strokes cut short since the previous tick by a
+        lost link or a new device session (INTERRUPTED). ``flown_roll`` [rad] is the roll at release minus the roll
         at the stroke's start (NaN without a roll encoder), ``roll_error`` flown minus predicted, ``final_roll_rate``
         [rad/s] the rate at release; the setpoint counters count the stroke's own setpoints, from its first to its
-        last. The hardware cannot see its wings' tracking error: ``max_wing_tracking_error`` is NaN.
+        last. ``max_wing_tracking_error`` [rad] is the largest |commanded - measured| wing angle over the telemetry
+        that arrived from the stroke's first setpoint to its result, each sample against the setpoint sent last
+        before it (so it includes the feedback path's delay); NaN where the device measures no position (Maestro).
     telemetry
         The device's latest telemetry after this tick's poll, or None if none arrived since the handshake.
     """
@@ -81,26 +94,24 @@ class StreamStats:
     telemetry_age_s: float
 
 
-@dataclass(frozen=True)
-class _Flying:
-    """What is known of the flying stroke at its start: roll [rad] and the limiter's (nonfinite, clamp,
-    rate-limit) counts."""
+@dataclass
+class _Book:
+    """One started stroke, from its first setpoint to its outcome.
+
+    ``start_roll`` [rad] and the limiter's (nonfinite, clamp, rate-limit) ``counts`` at the start; the device
+    ``session`` and link ``disconnects`` it started in; ``max_error`` [rad] the largest tracking error so far (NaN
+    until a measured sample); once finished, ``due`` [s] and the ``end_counts``.
+    """
 
     ticket: StrokeTicket
     start_roll: float
     counts: tuple[int, int, int]
-
-
-@dataclass(frozen=True)
-class _Pending:
-    """A finished stroke waiting until ``due`` [s] for the telemetry that ends it."""
-
-    due: float
-    ticket: StrokeTicket
-    start_roll: float
-    rejected: int
-    clamped: int
-    rate_limited: int
+    session: int
+    disconnects: int
+    max_error: float = math.nan
+    due: float = math.inf
+    end_counts: tuple[int, int, int] | None = None
+    closed: bool = field(default=False)
 
 
 class SetpointStreamer:
@@ -117,29 +128,47 @@ class SetpointStreamer:
     result_delay
         How long after a stroke finishes its result waits for telemetry, s (>= 0): the roll encoder reports the end
         of the stroke a little after the last setpoint goes out.
+    park_speed
+        Wing speed on the way to the safe pose after :meth:`deactivate` and in :meth:`close`, rad/s (> 0); None for
+        the calibrated speed limit. The limiter caps it at the speed limit either way.
     clock
         Monotonic clock, s: stamps the moment a stroke's first setpoint has been written, for the latency figure.
+
+    Attributes
+    ----------
+    inputs_rejected
+        Streamed setpoint pairs with a non-finite angle (:meth:`stream`); each reaches the limiter, which holds the
+        last good angle of that joint.
     """
 
     def __init__(self, *, backend: ServoBackend, player: StrokePlayer, period: float, result_delay: float,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 park_speed: float | None = None, clock: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(period) and period > 0.0):
             raise ValueError(f"SetpointStreamer: period must be finite and > 0 s, got {period!r}")
         if not (math.isfinite(result_delay) and result_delay >= 0.0):
             raise ValueError(f"SetpointStreamer: result_delay must be finite and >= 0 s, got {result_delay!r}")
+        if park_speed is not None and not (math.isfinite(park_speed) and park_speed > 0.0):
+            raise ValueError(f"SetpointStreamer: park_speed must be finite and > 0 rad/s, got {park_speed!r}")
         self.backend = backend
         self._player = player
         self._period = period
         self._result_delay = result_delay
+        self._park_speed = park_speed
+        self._park_speed_now = park_speed
         self._clock = clock
         self._active = False
         self._parking = False
         self._arrivals: dict[int, float] = {}  # id(ticket) -> arrival [s]; tickets live in the player's queue
-        self._flying: _Flying | None = None
-        self._pending: list[_Pending] = []
+        self._flying: _Book | None = None
+        self._pending: list[_Book] = []
+        self._cut: list[StrokeOutcome] = []  # interrupted between ticks, released by the next tick
         self._last_tick = math.nan
         self._periods: list[float] = []
         self._latencies: list[float] = []
+        self._last_sent: tuple[float, float] | None = None
+        self._books_at_send: list[_Book] = []
+        self._last_telemetry: Telemetry | None = None
+        self.inputs_rejected = 0
 
     # ---- state ------------------------------------------------------------------------------
     @property
@@ -151,6 +180,11 @@ class SetpointStreamer:
     def parking(self) -> bool:
         """Inactive, and still bringing the wings to the safe pose."""
         return self._parking
+
+    @property
+    def can_move(self) -> bool:
+        """Whether setpoints can reach the servos now: the link is connected and no e-stop is latched."""
+        return not self.backend.estopped and self.backend.link_state is LinkState.CONNECTED
 
     @property
     def phase(self) -> Phase:
@@ -171,23 +205,87 @@ class SetpointStreamer:
         self._forget_inputs()
         self._active, self._parking = True, False
 
-    def deactivate(self) -> None:
-        """Stop playing; the following ticks bring the wings to the safe pose at the calibrated speed limit."""
+    def deactivate(self, *, reason: str = "driver deactivated",
+                   park_speed: float | None = None) -> tuple[StrokeOutcome, ...]:
+        """Stop playing; the following ticks bring the wings to the safe pose.
+
+        Parameters
+        ----------
+        reason
+            Why: the reason of the outcomes of the strokes this cuts.
+        park_speed
+            Wing speed to park at this time, rad/s (> 0); None for the streamer's ``park_speed``.
+
+        Returns
+        -------
+        tuple of StrokeOutcome
+            The flying stroke, INTERRUPTED, and the strokes not started yet, REFUSED.
+        """
+        if park_speed is not None and not (math.isfinite(park_speed) and park_speed > 0.0):
+            raise ValueError(f"SetpointStreamer.deactivate: park_speed must be finite and > 0 rad/s, "
+                             f"got {park_speed!r}")
+        outcomes = self._cut_all(reason)
         self._active = False
         self._forget_inputs()
         self._parking = True
+        self._park_speed_now = park_speed if park_speed is not None else self._park_speed
+        return outcomes
 
-    def estop(self) -> None:
-        """Cut the servos now and latch (the backend's e-stop); :meth:`activate` resumes."""
+    def estop(self) -> tuple[StrokeOutcome, ...]:
+        """Cut the servos now and latch (the backend's e-stop); :meth:`activate` resumes.
+
+        Returns
+        -------
+        tuple of StrokeOutcome
+            The flying stroke, INTERRUPTED, and the strokes not started yet, REFUSED (reason "e-stop").
+        """
+        self.backend.estop()  # first: nothing may delay the cut
+        outcomes = self._cut_all("e-stop")
         self._forget_inputs()
-        self.backend.estop()
+        self._parking = False
+        return outcomes
 
-    def close(self, *, safe_pose: bool) -> None:
-        """Close the backend; with ``safe_pose``, first send the safe pose if the link is up."""
-        self._active = self._parking = False
-        if safe_pose and self.backend.link_state is LinkState.CONNECTED:
-            self.backend.safe_pose()
+    def close(self, *, safe_pose: bool, timeout: float = 5.0,
+              sleep: Callable[[float], None] = time.sleep) -> tuple[StrokeOutcome, ...]:
+        """Close the backend; with ``safe_pose``, first bring the wings to the safe pose (blocking).
+
+        Parameters
+        ----------
+        safe_pose
+            Park first: one limited step per ``period`` at the park speed, until the safe pose is sent, the link goes
+            down or an e-stop is latched, for at most ``timeout``.
+        timeout
+            Longest parking, s.
+        sleep
+            Waits one period, s (injectable for tests).
+
+        Returns
+        -------
+        tuple of StrokeOutcome
+            The flying stroke (INTERRUPTED), the strokes not started (REFUSED), the finished strokes whose result was
+            not due yet (FLOWN, with the roll measured so far), and any cut since the last tick.
+        """
+        outcomes = self._cut_all("driver closed")
+        self._active = False
+        self._forget_inputs()
+        if safe_pose:
+            self._park_blocking(timeout=timeout, sleep=sleep)
+        self._parking = False
+        outcomes += tuple(self._cut) + self._release(self._pending)
+        self._cut, self._pending = [], []
         self.backend.close()
+        return outcomes
+
+    def _park_blocking(self, *, timeout: float, sleep: Callable[[float], None]) -> None:
+        backend = self.backend
+        for _ in range(max(1, math.ceil(timeout / self._period))):
+            if backend.at_safe_pose() or not self.can_move:
+                return
+            backend.step_to_safe_pose(dt=self._period, speed=self._park_speed_now)
+            if backend.at_safe_pose():
+                return
+            sleep(self._period)
+            backend.poll()
 
     # ---- inputs -----------------------------------------------------------------------------
     def play(self, ticket: StrokeTicket, *, now: float) -> bool:
@@ -199,7 +297,13 @@ class SetpointStreamer:
         return True
 
     def stream(self, *, right: float, left: float, now: float) -> bool:
-        """A streamed wing setpoint pair [rad] at ``now`` [s]; False (and dropped) if not active."""
+        """A streamed wing setpoint pair [rad] at ``now`` [s]; False (and dropped) if not active.
+
+        A pair with a non-finite angle counts in :attr:`inputs_rejected` (active or not); the limiter holds that
+        joint's last good angle.
+        """
+        if not (math.isfinite(right) and math.isfinite(left)):
+            self.inputs_rejected += 1
         if not self._active:
             return False
         self._player.stream(right=right, left=left, now=now)
@@ -216,16 +320,17 @@ class SetpointStreamer:
         self._last_tick = now
         backend = self.backend
         backend.poll()
+        self._track_error()
+        self._check_continuity()
         sent, events = None, ()
-        if (not backend.estopped and backend.link_state is LinkState.CONNECTED
-                and (self._active or self._parking)):
+        if self.can_move and (self._active or self._parking):
             sent, events = self._stream(now=now, dt=max(dt, _MIN_DT))
-        results = self._release_due(now=now)
+        results = tuple(self._cut) + self._release_due(now=now)
+        self._cut = []
         return TickReport(sent=sent, events=events, results=results, telemetry=backend.read_telemetry())
 
     def _stream(self, *, now: float, dt: float) -> tuple[LimitedSetpoint, tuple[StrokeEvent, ...]]:
         backend = self.backend
-        safe_pose = tuple(backend.calibration.safe_pose)
         if self._active:
             setpoint, events = self._player.setpoint(now=now, position=backend.limiter.last)
         else:
@@ -235,9 +340,14 @@ class SetpointStreamer:
         for event in events:
             if event.kind == "started":
                 self._start(event.ticket)
-        # Watchdog / deactivated: head for the safe pose through the same limiter (angle and speed limits).
-        target = safe_pose if setpoint is None else setpoint
-        sent = backend.send_setpoints(right=target[0], left=target[1], dt=dt, sample_time=now)
+        if setpoint is not None:
+            sent = backend.send_setpoints(right=setpoint[0], left=setpoint[1], dt=dt, sample_time=now)
+        elif self._active:
+            # Watchdog: head for the safe pose through the same limiter (angle and speed limits).
+            safe = backend.calibration.safe_pose
+            sent = backend.send_setpoints(right=safe[0], left=safe[1], dt=dt, sample_time=now)
+        else:
+            sent = backend.step_to_safe_pose(dt=dt, speed=self._park_speed_now, sample_time=now)
         for event in events:
             if event.kind == "started":
                 arrival = self._arrivals.pop(id(event.ticket), None)
@@ -245,34 +355,116 @@ class SetpointStreamer:
                     self._latencies.append(self._clock() - arrival)
             else:
                 self._finish(event.ticket, now=now)
-        if self._parking and (sent.right, sent.left) == safe_pose:
+        self._last_sent = (sent.right, sent.left)
+        self._books_at_send = ([self._flying] if self._flying is not None else []) + list(self._pending)
+        if self._parking and backend.at_safe_pose():
             self._parking = False
         return sent, tuple(events)
 
+    def _track_error(self) -> None:
+        """Fresh measured telemetry against the setpoint sent last before it, for the strokes under way then."""
+        telemetry = self.backend.read_telemetry()
+        if telemetry is None or telemetry is self._last_telemetry:
+            return
+        self._last_telemetry = telemetry
+        if not telemetry.measured or self._last_sent is None:
+            return
+        error = max(abs(telemetry.right - self._last_sent[0]), abs(telemetry.left - self._last_sent[1]))
+        for book in self._books_at_send:
+            if not book.closed:
+                book.max_error = error if math.isnan(book.max_error) else max(book.max_error, error)
+
+    def _check_continuity(self) -> None:
+        """Interrupt the strokes under way if the link went down or the device started a new session."""
+        books = ([self._flying] if self._flying is not None else []) + self._pending
+        if not books:
+            return
+        backend = self.backend
+        stats = backend.stats()
+        down = backend.link_state is not LinkState.CONNECTED
+        for book in books:
+            if book.session != backend.session:
+                reason = ("device restarted or reconnected during the stroke (its roll spans two device sessions)"
+                          if book.end_counts is None else
+                          "device restarted or reconnected before the stroke's end was measured")
+                self._cut.append(self._interrupted(book, reason=reason, same_session=False))
+            elif down or book.disconnects != stats.disconnects:
+                what = "during the stroke" if book.end_counts is None else "before the stroke's end was measured"
+                self._cut.append(self._interrupted(book, reason=f"link lost {what}: {stats.last_error}",
+                                                   same_session=True))
+            else:
+                continue
+            if book is self._flying:
+                self._player.abort()
+                self._flying = None
+            else:
+                self._pending.remove(book)
+
     def _start(self, ticket: StrokeTicket) -> None:
         stats = self.backend.stats()
-        self._flying = _Flying(ticket=ticket, start_roll=self._roll(), counts=(stats.nonfinite, stats.angle_clamps, stats.rate_limits))
+        self._flying = _Book(ticket=ticket, start_roll=self._roll(),
+                             counts=(stats.nonfinite, stats.angle_clamps, stats.rate_limits),
+                             session=self.backend.session, disconnects=stats.disconnects)
 
     def _finish(self, ticket: StrokeTicket, *, now: float) -> None:
-        flying = self._flying if self._flying is not None and self._flying.ticket is ticket else None
+        book = self._flying if self._flying is not None and self._flying.ticket is ticket else None
         self._flying = None
-        start_roll, (nonfinite, clamps, rate_limits) = (flying.start_roll, flying.counts) if flying \
-            else (math.nan, (0, 0, 0))
         stats = self.backend.stats()
-        self._pending.append(_Pending(due=now + self._result_delay, ticket=ticket, start_roll=start_roll,
-                                      rejected=stats.nonfinite - nonfinite, clamped=stats.angle_clamps - clamps,
-                                      rate_limited=stats.rate_limits - rate_limits))
+        if book is None:  # not booked at its start (cannot happen through tick; kept safe)
+            book = _Book(ticket=ticket, start_roll=math.nan, counts=(0, 0, 0), session=self.backend.session,
+                         disconnects=stats.disconnects)
+        book.due = now + self._result_delay
+        book.end_counts = (stats.nonfinite, stats.angle_clamps, stats.rate_limits)
+        self._pending.append(book)
 
     def _release_due(self, *, now: float) -> tuple[StrokeOutcome, ...]:
-        due = [p for p in self._pending if p.due <= now]
+        due = [book for book in self._pending if book.due <= now]
         if not due:
             return ()
-        self._pending = [p for p in self._pending if p.due > now]
+        self._pending = [book for book in self._pending if book.due > now]
+        return self._release(due)
+
+    def _release(self, books: list[_Book]) -> tuple[StrokeOutcome, ...]:
         end_roll, end_rate = self._roll(), self._roll_rate()
-        return tuple(StrokeOutcome(ticket=p.ticket, flown_roll=end_roll - p.start_roll, final_roll_rate=end_rate,
-                                   max_wing_tracking_error=math.nan, setpoints_rejected=p.rejected,
-                                   setpoints_clamped=p.clamped, setpoints_rate_limited=p.rate_limited)
-                     for p in due)
+        outcomes = []
+        for book in books:
+            book.closed = True
+            rejected, clamped, rate_limited = self._counted(book)
+            outcomes.append(StrokeOutcome(
+                ticket=book.ticket, flown_roll=end_roll - book.start_roll, final_roll_rate=end_rate,
+                max_wing_tracking_error=book.max_error, setpoints_rejected=rejected, setpoints_clamped=clamped,
+                setpoints_rate_limited=rate_limited, status=FLOWN))
+        return tuple(outcomes)
+
+    def _interrupted(self, book: _Book, *, reason: str, same_session: bool) -> StrokeOutcome:
+        book.closed = True
+        rejected, clamped, rate_limited = self._counted(book)
+        return StrokeOutcome(
+            ticket=book.ticket, flown_roll=self._roll() - book.start_roll if same_session else math.nan,
+            final_roll_rate=self._roll_rate() if same_session else math.nan, max_wing_tracking_error=book.max_error,
+            setpoints_rejected=rejected, setpoints_clamped=clamped, setpoints_rate_limited=rate_limited,
+            status=INTERRUPTED, reason=reason)
+
+    def _counted(self, book: _Book) -> tuple[int, int, int]:
+        """(rejected, clamped, rate-limited) setpoints of the stroke: from its start to its finish, or to now."""
+        if book.end_counts is not None:
+            end = book.end_counts
+        else:
+            stats = self.backend.stats()
+            end = (stats.nonfinite, stats.angle_clamps, stats.rate_limits)
+        return tuple(b - a for a, b in zip(book.counts, end))
+
+    def _cut_all(self, reason: str) -> tuple[StrokeOutcome, ...]:
+        """Outcomes of the flying stroke (INTERRUPTED) and of the strokes not started (REFUSED), cut for ``reason``."""
+        outcomes = []
+        if self._flying is not None:
+            outcomes.append(self._interrupted(self._flying, reason=reason,
+                                              same_session=self._flying.session == self.backend.session))
+            self._flying = None
+        outcomes += [StrokeOutcome.not_flown(ticket=ticket, status=REFUSED,
+                                             reason=f"{reason} before the stroke started")
+                     for ticket in self._player.waiting()]
+        return tuple(outcomes)
 
     def _roll(self) -> float:
         telemetry = self.backend.read_telemetry()

@@ -81,6 +81,20 @@ class StrokePlayer:
         self._queue.clear()
         self._active, self._streamed, self.phase = None, None, Phase.IDLE
 
+    def waiting(self) -> list[StrokeTicket]:
+        """The strokes not started yet, in order: the one the wings are being brought to the start pose for, then
+        the queued ones."""
+        first = [self._active] if self._active is not None and self.phase is Phase.PREPOSITION else []
+        return first + list(self._queue)
+
+    def abort(self) -> StrokeTicket | None:
+        """Drop the flying stroke (its stream was cut: link lost, device restarted) and return it; queued strokes
+        stay, and the next one starts from the start pose as usual. None if no stroke is flying."""
+        if self.phase is not Phase.FLYING:
+            return None
+        ticket, self._active, self.phase = self._active, None, Phase.IDLE
+        return ticket
+
     def setpoint(self, *, now: float, position: tuple[float, float]) -> tuple[tuple[float, float] | None,
                                                                                list[StrokeEvent]]:
         """The setpoint pair [rad] to send at host time ``now`` [s], or None for the safe pose; and stroke events.

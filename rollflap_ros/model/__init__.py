@@ -1,4 +1,4 @@
-"""The roll model of model.md: parameters, blade-element torque, kinematics, dynamics, zero-momentum solve, maps.
+"""The roll model of docs/model.md: parameters, blade-element torque, kinematics, dynamics, zero-momentum solve, maps.
 
 Pure numpy/scipy; never imports rclpy.
 """

@@ -1,4 +1,4 @@
-"""Quasi-steady blade-element roll torque of one wing, dimensionless (model.md, paper eq. 7).
+"""Quasi-steady blade-element roll torque of one wing, dimensionless (docs/model.md, paper eq. 7).
 
 τ* = −sign(w) ∫₀¹ 4 sin α_e (ξ U² + ξ³ w²) dξ with sin α_e = ξ|w| / √(U² + ξ² w²), which simplifies to
 τ* = −sign(w) ∫₀¹ 4 ξ² |w| √(U² + ξ² w²) dξ. ``w`` is the wing's total roll rate (body + flapping) and ``u`` the
@@ -9,6 +9,8 @@ that C*·τ* with rates in 1/τ gives in rad/τ².
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy.special import binom
@@ -18,6 +20,7 @@ from scipy.special import binom
 _SERIES_RATIO = 0.1
 _SERIES_K = np.arange(12)
 _SERIES_COEF = 4.0 * binom(0.5, _SERIES_K) / (2 * _SERIES_K + 3)
+_SERIES_COEF_HIGH_FIRST = tuple(float(c) for c in _SERIES_COEF[::-1])
 
 
 def _validate_u(u: np.ndarray) -> None:
@@ -62,6 +65,38 @@ def wing_torque(*, w: ArrayLike, u: ArrayLike) -> np.ndarray:
     if u.ndim == 0 and u == 0.0:
         return -w * np.abs(w)
     return -np.sign(w) * _magnitude(np.abs(w), u)
+
+
+def wing_torque_scalar(*, w: float, u: float) -> float:
+    """:func:`wing_torque` for one float ``w`` and one float ``u`` >= 0 (``u`` not checked), in plain floats.
+
+    The same regimes, constants and series as the array form; for callers that step one state at a time (the rig
+    simulator, ~1000 steps per simulated second), where numpy's per-call overhead on 0-d arrays would be most of the
+    cost. tests/model/test_rig.py checks it against :func:`wing_torque` to 1e-15.
+
+    Returns
+    -------
+    float
+        τ* in the square of the rate unit, opposing ``w``; -0.0 at w = 0, NaN for NaN.
+    """
+    if u == 0.0:
+        return -w * abs(w)
+    a = abs(w)
+    if a < _SERIES_RATIO * u:
+        r2 = (a / u) ** 2
+        poly = 0.0
+        for c in _SERIES_COEF_HIGH_FIRST:  # Horner, as numpy's polyval
+            poly = poly * r2 + c
+        magnitude = a * u * poly
+    else:
+        s = u / a
+        tail = s**4 * math.asinh(1.0 / s) if s > 1e-100 else 0.0
+        magnitude = 0.5 * a * a * ((2.0 + s * s) * math.sqrt(1.0 + s * s) - tail)
+    if w > 0.0:
+        return -magnitude
+    if w < 0.0:
+        return magnitude
+    return -0.0 * w  # -0.0 at w = 0 (numpy: -sign(0)·0), NaN for NaN
 
 
 def wing_torque_quadrature(*, w: ArrayLike, u: ArrayLike, n_stripes: int = 200) -> np.ndarray:

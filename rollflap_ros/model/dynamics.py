@@ -1,4 +1,4 @@
-"""Roll dynamics of the body on the rig in the momentum formulation of model.md.
+"""Roll dynamics of the body on the rig in the momentum formulation of docs/model.md.
 
 State: roll ψ and the roll momentum Ω = (1 + 2I*) ψ' + I* (φ_r' + φ_l'), which obeys Ω' = C* (τ_r* + τ_l*) with no
 wing accelerations on the right-hand side. Wing rates enter as joint rates q' (down-stroke positive): the body-frame
@@ -9,6 +9,7 @@ flapping rates about +x are φ_r' = +q_r' and φ_l' = −q_l'. Time is τ = t/t_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -234,6 +235,33 @@ def _step_nodes(early: np.ndarray, late: np.ndarray, n_steps: int) -> np.ndarray
     )
 
 
+def rk4_momentum_step(*, derivs: Callable[[Any, int], tuple[Any, Any]], roll: Any, momentum: Any,
+                      h: Any) -> tuple[Any, Any]:
+    """One classical RK4 step of the momentum form, for floats or arrays of strokes alike.
+
+    Parameters
+    ----------
+    derivs : callable
+        ``derivs(momentum, stage) -> (roll_rate, momentum_rate)``: ψ' and Ω' at momentum Ω with the wing rates of
+        ``stage`` 0 (the step's start), 1 (its middle) or 2 (its end). The wing rates enter as known functions of
+        time, so both midpoint stages use stage 1.
+    roll, momentum
+        ψ [rad] and Ω at the step's start (rate units of the caller: 1/τ or 1/s).
+    h
+        Step size in the same time unit.
+
+    Returns
+    -------
+    roll, momentum
+        ψ and Ω at the step's end. ψ' is affine in Ω, so ψ is a quadrature over the same stages.
+    """
+    v1, a1 = derivs(momentum, 0)
+    v2, a2 = derivs(momentum + 0.5 * h * a1, 1)
+    v3, a3 = derivs(momentum + 0.5 * h * a2, 1)
+    v4, a4 = derivs(momentum + h * a3, 2)
+    return roll + h / 6.0 * (v1 + 2.0 * (v2 + v3) + v4), momentum + h / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
+
+
 def _final_state_chunk(
     params: ModelParams, profile: str, sweeps: tuple[np.ndarray, np.ndarray], peaks: tuple[np.ndarray, np.ndarray],
     n_steps: int,
@@ -268,12 +296,8 @@ def _final_state_chunk(
         return roll_rate, c_star * torque
 
     for k, hk in enumerate(h):
-        v1, a1 = derivs(momentum, k, 0)
-        v2, a2 = derivs(momentum + 0.5 * hk * a1, k, 1)
-        v3, a3 = derivs(momentum + 0.5 * hk * a2, k, 1)
-        v4, a4 = derivs(momentum + hk * a3, k, 2)
-        roll += hk / 6.0 * (v1 + 2.0 * (v2 + v3) + v4)
-        momentum += hk / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
+        roll, momentum = rk4_momentum_step(derivs=lambda mom, stage, k=k: derivs(mom, k, stage), roll=roll,
+                                           momentum=momentum, h=hk)
     return roll, inv * momentum
 
 

@@ -1,4 +1,4 @@
-"""Down-stroke kinematics of one wing (model.md, the paper's Fig. 5), in normalised time τ = t/t_f ∈ [0, 1].
+"""Down-stroke kinematics of one wing (docs/model.md, the paper's Fig. 5), in normalised time τ = t/t_f ∈ [0, 1].
 
 Each wing sweeps Δφ >= 0 (rad, down-stroke positive) starting and ending at rest, with its peak speed 2Δφ (rad per
 unit τ) at the peak time p ∈ [0, 1], where the acceleration changes sign. The stroke has two branches: the rising

@@ -25,7 +25,7 @@ def _check_non_negative(name: str, value: float) -> None:
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Dimensionless parameters of the roll model (model.md).
+    """Dimensionless parameters of the roll model (docs/model.md).
 
     Attributes
     ----------

@@ -1,7 +1,7 @@
 """Reach tables of the planner's policy: every stroke the policy can fly, as a few smooth curves, solved at start-up.
 
 Strokes are written in policy coordinates: the mean sweep m = (Δφ_r + Δφ_L)/2, the differential sweep
-d = (Δφ_L − Δφ_r)/2 (d > 0 rolls to ψ > 0 in model.md's signs) and the free peak-time parameter x of the rule
+d = (Δφ_L − Δφ_r)/2 (d > 0 rolls to ψ > 0 in docs/model.md's signs) and the free peak-time parameter x of the rule
 (``zero_momentum.peaks_from_rule``; mirror: p_L = x, p_r = 1 − x). Zero momentum at the end of the stroke ties x to (m, d), so for each sign of ψ the
 policy's strokes form one path:
 
@@ -30,14 +30,65 @@ from .params import ModelParams
 from .zero_momentum import peaks_from_rule
 
 # RK4 steps for the table solves: the end-of-stroke rate then agrees with the adaptive reference to ~1e-8 at C* <= 5,
-# two orders inside the planner's 1e-6 promise (tests/model/test_inverse.py checks the promise itself).
+# two orders inside the planner's 1e-6 promise (tests/model/test_inverse.py checks the promise itself). A stiffer
+# model gets more (:func:`steps_for`), up to MAX_STEPS; beyond that the table is not built (:class:`ReachError`).
 N_STEPS = 192
+MAX_STEPS = 6 * N_STEPS
+# Largest stiffness per step (:func:`stiffness`) the explicit RK4 of the table solves runs at. Measured (triangular,
+# mirror, 160 deg sweep cap): solves blew up from 0.44 per step on and held at 0.39 and below, along both the C* axis
+# (U = 0, C* 20-100) and the U axis (C* = 1, U 150-300, and C* = 5, U = 50); 0.25 keeps a margin of 1.6 to the
+# failures. Every table is still checked for a finite solution.
+STIFFNESS_PER_STEP = 0.25
 # Nodes per curve: cubic splines on 49 Chebyshev–Lobatto nodes kept the final rate within 6e-8 of zero against the
 # adaptive reference (25 nodes: 9e-7), with the error falling as h⁴.
 N_NODES = 49
 # Samples of the edge over [m₀, S] used only to find which constraint is active where.
 N_SCAN = 24
 _TOL = {"xatol": 1e-13, "xrtol": 1e-13, "fatol": 1e-12, "frtol": 0.0}
+
+
+class ReachError(RuntimeError):
+    """The policy's paths could not be solved for a model and set of limits (the message says why)."""
+
+
+def stiffness(*, params: ModelParams, sweep_cap: float) -> float:
+    """How stiff the stroke's roll-momentum equation is, per unit τ: C*/(1 + 2I*) · max(0.6 U, S).
+
+    The aerodynamic damping of both wings, |∂Ω'/∂Ω| = C*/(1 + 2I*) · Σ ∂τ*/∂w, is at most C*/(1 + 2I*) · (8U/3 + 4|w|)
+    with |w| up to about 2S (the peak joint rate 2Δφ). The linear part (U) damps over the whole stroke, the quadratic
+    part (|w|) only near the peak rates; the weights and the max (not the sum) are what matched the measured limits of
+    the fixed-step solves (see STIFFNESS_PER_STEP).
+
+    Parameters
+    ----------
+    params : ModelParams
+        C*, I*, U at the stroke duration in question.
+    sweep_cap : float
+        Largest sweep S of either wing, rad.
+    """
+    return params.c_star / (1.0 + 2.0 * params.i_star) * float(np.maximum(0.6 * params.u_star, sweep_cap))  # NaN stays
+
+
+def steps_for(*, params: ModelParams, sweep_cap: float) -> int | None:
+    """RK4 steps per stroke for the table solves of a model: N_STEPS, more for a stiff one; None above MAX_STEPS.
+
+    Parameters
+    ----------
+    params : ModelParams
+        C*, I*, U at the stroke duration in question.
+    sweep_cap : float
+        Largest sweep S of either wing, rad.
+
+    Returns
+    -------
+    int or None
+        Steps that keep :func:`stiffness` per step at or below STIFFNESS_PER_STEP (a multiple of 32, at least
+        N_STEPS), or None when that would take more than MAX_STEPS.
+    """
+    need = stiffness(params=params, sweep_cap=sweep_cap) / STIFFNESS_PER_STEP
+    if not need <= MAX_STEPS:  # also catches NaN
+        return None
+    return max(N_STEPS, 32 * int(np.ceil(need / 32.0)))
 
 
 @dataclass(frozen=True)
@@ -51,14 +102,14 @@ class _Family:
 class _Model:
     """The integrator in policy coordinates."""
 
-    def __init__(self, params: ModelParams, profile: str, rule: str) -> None:
-        self.params, self.profile, self.rule = params, profile, rule
+    def __init__(self, params: ModelParams, profile: str, rule: str, n_steps: int) -> None:
+        self.params, self.profile, self.rule, self.n_steps = params, profile, rule, n_steps
 
     def evaluate(self, m: np.ndarray, d: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ψ(1), dψ/dτ(1)) of the strokes; the clips only absorb rounding at the bracket ends."""
         p_r, p_l = peaks_from_rule(rule=self.rule, x=x)
         return final_state(
-            params=self.params, profile=self.profile, n_steps=N_STEPS,
+            params=self.params, profile=self.profile, n_steps=self.n_steps,
             sweep_right=np.maximum(m - d, 0.0), sweep_left=np.maximum(m + d, 0.0),
             peak_right=np.clip(p_r, 0.0, 1.0), peak_left=np.clip(p_l, 0.0, 1.0),
         )
@@ -127,12 +178,29 @@ class ReachTable:
     ----------
     paths : dict
         ``{+1: [Curve, ...], -1: [...]}``, curves in policy order (line first, then edge segments by mean sweep).
+        A side's list is empty when the limits leave no differential sweep on it (the sweep cap at the nominal mean
+        sweep): its only stroke is the symmetric one, ψ = 0.
     rule : str
         Peak-time rule of the strokes.
+    mean_sweep : float
+        Nominal mean sweep m₀ of the line, rad (the symmetric stroke is Δφ_r = Δφ_L = m₀).
+    n_steps : int
+        RK4 steps per stroke the table was solved with.
     """
 
     paths: dict[int, list[Curve]]
     rule: str
+    mean_sweep: float = float("nan")
+    n_steps: int = N_STEPS
+
+    def is_empty(self, sign: int) -> bool:
+        """Whether the path of ``sign`` holds no stroke but the symmetric one (ψ = 0)."""
+        return not self.paths[sign]
+
+    def symmetric_stroke(self) -> tuple[float, float, float, float, float, float]:
+        """(Δφ_r, Δφ_L, p_r, p_L, ψ, dψ/dτ) of the symmetric stroke at m₀: both wings alike, so ψ = 0 throughout."""
+        p_r, p_l = peaks_from_rule(rule=self.rule, x=0.5)
+        return self.mean_sweep, self.mean_sweep, float(p_r), float(p_l), 0.0, 0.0
 
     def stroke(self, sign: int, curve: int, t: float) -> tuple[float, float, float, float, float, float]:
         """(Δφ_r, Δφ_L, p_r, p_L, ψ, dψ/dτ) of the stroke at parameter t of a curve on the path of ``sign``."""
@@ -141,7 +209,10 @@ class ReachTable:
         return m - d, m + d, float(p_r), float(p_l), roll, rate
 
     def find(self, roll: float) -> tuple[int, int, float] | None:
-        """(sign, curve, t) of the first stroke along the policy path that reaches ``roll``, or None."""
+        """(sign, curve, t) of the first stroke along the policy path that reaches ``roll``, or None.
+
+        None also when the path is empty (even for ψ = 0: the caller flies the symmetric stroke then).
+        """
         sign = 1 if roll >= 0.0 else -1
         for i, curve in enumerate(self.paths[sign]):
             t = curve.first_crossing(roll)
@@ -149,17 +220,19 @@ class ReachTable:
                 return sign, i, t
         return None
 
-    def extreme(self, sign: int) -> tuple[int, int, float]:
-        """(sign, curve, t) of the stroke with the largest sign·ψ the policy reaches."""
+    def extreme(self, sign: int) -> tuple[int, int, float] | None:
+        """(sign, curve, t) of the stroke with the largest sign·ψ the policy reaches; None when the path is empty."""
+        if self.is_empty(sign):
+            return None
         best = max(range(len(self.paths[sign])), key=lambda i: float(np.max(sign * self.paths[sign][i].roll)))
         return sign, best, self.paths[sign][best].extreme(sign)
 
 
 def build_reach(
     *, params: ModelParams, profile: str, rule: str, mean_sweep: float, sweep_cap: float, peak_lo: float,
-    widen: bool,
+    widen: bool, n_steps: int = N_STEPS,
 ) -> ReachTable | None:
-    """Solve the policy's paths (see the module docstring); None when the limits leave no stroke but the symmetric.
+    """Solve the policy's paths (see the module docstring); None when the peak-time bounds leave no stroke at all.
 
     Parameters
     ----------
@@ -175,8 +248,16 @@ def build_reach(
         Peak times are kept in [peak_lo, 1 − peak_lo].
     widen : bool
         Whether the path continues along the edge for m in [m₀, S].
+    n_steps : int
+        RK4 steps per stroke of the solves (:func:`steps_for` gives enough for the model's stiffness).
+
+    Raises
+    ------
+    ReachError
+        The paths could not be solved: a root was not bracketed, or the fixed-step solution is not finite (a model
+        too stiff for ``n_steps``).
     """
-    model = _Model(params, profile, rule)
+    model = _Model(params, profile, rule, n_steps)
     # Every rule of zero_momentum keeps its fixed peak at 1/2 and puts x (or 1 − x) on the other wing.
     x_lo, x_hi = peak_lo, 1.0 - peak_lo
     if not x_lo < x_hi:
@@ -224,7 +305,7 @@ def build_reach(
     fam = _Family(np.array([f[0] for f in joint_fam]).reshape(-1, 3).T, np.array([f[1] for f in joint_fam]).reshape(-1, 3).T)
     roots, ok = model.solve(fam, np.array(joint_lo), np.array(joint_hi))
     if not np.all(ok):
-        raise RuntimeError("reach: a constraint joint could not be bracketed (the assumed structure does not hold)")
+        raise ReachError("a constraint joint could not be bracketed (the assumed structure does not hold)")
     joints: dict[int, list[tuple[float, float, float]]] = {s: [] for s in sides}  # exact (m, d, x)
     line_end: dict[int, tuple[float, float, float]] = {}
     for (s, kind, _), (b0, s0), r in zip(joint_meta, joint_fam, roots):
@@ -279,8 +360,10 @@ def build_reach(
         elif unknown == "d" and hi_a[i] == 0.0:
             coords[:, i] = (m, 0.0, v)
         else:
-            raise RuntimeError(f"reach: no zero-momentum stroke at m={m!r}, node {nodes[i]!r}")
+            raise ReachError(f"no zero-momentum stroke at mean sweep {m:.6g} rad")
     roll, rate = model.evaluate(*coords)
+    if not (np.all(np.isfinite(coords)) and np.all(np.isfinite(roll)) and np.all(np.isfinite(rate))):
+        raise ReachError(f"the fixed-step solution is not finite at {n_steps} steps (the model is too stiff)")
     paths: dict[int, list[Curve]] = {s: [] for s in sides}
     owner = np.array([(n[0], n[1]) for n in nodes])
     tt = np.array([n[2] for n in nodes])
@@ -292,4 +375,4 @@ def build_reach(
                 continue
             values = np.vstack([coords[:, sel], roll[sel], rate[sel]])[:, order]
             paths[s].append(Curve(t=t_c, roll=values[3], splines=CubicSpline(t_c, values, axis=1)))
-    return ReachTable(paths=paths, rule=rule)
+    return ReachTable(paths=paths, rule=rule, mean_sweep=float(mean_sweep), n_steps=int(n_steps))

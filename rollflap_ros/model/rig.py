@@ -10,37 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from . import aero
+from .aero import wing_torque_scalar
+from .dynamics import rk4_momentum_step
 from .params import ModelParams
-
-# The closed form of aero.wing_torque in plain floats: numpy's per-call overhead on 0-d arrays was most of the cost
-# of a rig step (the sim steps one state at a time, ~1000 times per simulated second). Same regimes, same
-# constants (taken from aero), same series; tests/model/test_rig.py checks it against aero.wing_torque.
-_SERIES_RATIO = float(aero._SERIES_RATIO)
-_SERIES_COEF_HIGH_FIRST = tuple(float(c) for c in aero._SERIES_COEF[::-1])
-
-
-def _wing_torque_scalar(w: float, u: float) -> float:
-    """τ*(w, u) of :func:`aero.wing_torque` for one float ``w`` and one float ``u`` >= 0 (not checked here)."""
-    if u == 0.0:
-        return -w * abs(w)
-    a = abs(w)
-    if a < _SERIES_RATIO * u:
-        r2 = (a / u) ** 2
-        poly = 0.0
-        for c in _SERIES_COEF_HIGH_FIRST:  # Horner, as numpy's polyval
-            poly = poly * r2 + c
-        magnitude = a * u * poly
-    else:
-        s = u / a
-        tail = s**4 * math.asinh(1.0 / s) if s > 1e-100 else 0.0
-        magnitude = 0.5 * a * a * ((2.0 + s * s) * math.sqrt(1.0 + s * s) - tail)
-    if w > 0.0:
-        return -magnitude
-    if w < 0.0:
-        return magnitude
-    return -0.0 * w  # -0.0 at w = 0 (numpy: -sign(0)·0), NaN for NaN
-
 
 @dataclass(frozen=True)
 class RigState:
@@ -108,7 +80,7 @@ class RigSimulator:
         # ψ̇ = (Ω − I*(q̇_r − q̇_l)) / (1 + 2I*) and Ω̇ = C* (τ*(ψ̇ + q̇_r) + τ*(ψ̇ − q̇_l)), as dynamics.py has them.
         roll_rate = (momentum - self._i * (rate_r - rate_l)) / self._den
         u = self._u
-        accel = self._c * (_wing_torque_scalar(roll_rate + rate_r, u) + _wing_torque_scalar(roll_rate - rate_l, u))
+        accel = self._c * (wing_torque_scalar(w=roll_rate + rate_r, u=u) + wing_torque_scalar(w=roll_rate - rate_l, u=u))
         return roll_rate, accel
 
     def step(
@@ -136,12 +108,9 @@ class RigSimulator:
             mid_r, mid_l = 0.5 * (s.wing_rate_right + wing_rate_right), 0.5 * (s.wing_rate_left + wing_rate_left)
         else:
             mid_r, mid_l = float(wing_rates_mid[0]), float(wing_rates_mid[1])
-        v1, a1 = derivs(s.momentum, s.wing_rate_right, s.wing_rate_left)
-        v2, a2 = derivs(s.momentum + 0.5 * dt * a1, mid_r, mid_l)
-        v3, a3 = derivs(s.momentum + 0.5 * dt * a2, mid_r, mid_l)
-        v4, a4 = derivs(s.momentum + dt * a3, wing_rate_right, wing_rate_left)
-        momentum = s.momentum + dt / 6.0 * (a1 + 2.0 * (a2 + a3) + a4)
-        roll = s.roll + dt / 6.0 * (v1 + 2.0 * (v2 + v3) + v4)
+        rates = ((s.wing_rate_right, s.wing_rate_left), (mid_r, mid_l), (wing_rate_right, wing_rate_left))
+        roll, momentum = rk4_momentum_step(derivs=lambda mom, stage: derivs(mom, *rates[stage]), roll=s.roll,
+                                           momentum=s.momentum, h=dt)
         roll_rate = (momentum - self._i * (wing_rate_right - wing_rate_left)) / self._den
         self._state = RigState(
             time=s.time + dt, roll=roll, roll_rate=roll_rate, momentum=momentum,

@@ -8,6 +8,13 @@ import numpy as np
 
 from .kinematics import validate_profile, wing_motion
 
+# Stroke durations t_f [s] that any part of the package plans or flies: the planner answers a request outside this
+# range infeasible, and the rigs (sim, driver, emulator) refuse a profile outside it. A 1e9 s stroke would need
+# 5e11 trajectory points; a 1e-9 s one wing speeds of 1e9 rad/s.
+STROKE_DURATION_RANGE = (0.005, 10.0)
+# Largest sweep of either wing [rad]: half a turn, what the planner's max_sweep allows at most.
+MAX_SWEEP = math.pi
+
 
 @dataclass(frozen=True)
 class Stroke:
@@ -18,11 +25,16 @@ class Stroke:
     profile : str
         Kinematics family ("triangular" or "smooth").
     sweep_right, sweep_left : float
-        Sweeps Δφ in rad, >= 0 (down-stroke positive).
+        Sweeps Δφ in rad, in [0, MAX_SWEEP] (down-stroke positive).
     peak_right, peak_left : float
         Peak-speed times as fractions of the stroke, in [0, 1].
     duration : float
-        Stroke duration t_f in s, > 0.
+        Stroke duration t_f in s, within STROKE_DURATION_RANGE.
+
+    Raises
+    ------
+    ValueError
+        A field is out of its range (the message names the field, its range and the value).
     """
 
     profile: str
@@ -36,14 +48,15 @@ class Stroke:
         validate_profile(self.profile)
         for name in ("sweep_right", "sweep_left"):
             value = getattr(self, name)
-            if not math.isfinite(value) or value < 0.0:
-                raise ValueError(f"{name} must be finite and >= 0 rad, got {value!r}")
+            if not (math.isfinite(value) and 0.0 <= value <= MAX_SWEEP):
+                raise ValueError(f"{name} must be within [0, {MAX_SWEEP:.6f}] rad, got {value!r}")
         for name in ("peak_right", "peak_left"):
             value = getattr(self, name)
             if not 0.0 <= value <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        if not math.isfinite(self.duration) or self.duration <= 0.0:
-            raise ValueError(f"duration must be finite and > 0 s, got {self.duration!r}")
+        shortest, longest = STROKE_DURATION_RANGE
+        if not (math.isfinite(self.duration) and shortest <= self.duration <= longest):
+            raise ValueError(f"stroke duration must be within [{shortest:g}, {longest:g}] s, got {self.duration!r}")
         object.__setattr__(self, "_sweeps", np.array([self.sweep_right, self.sweep_left]))
         object.__setattr__(self, "_peaks", np.array([self.peak_right, self.peak_left]))
 

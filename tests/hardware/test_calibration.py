@@ -1,6 +1,7 @@
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
@@ -22,7 +23,7 @@ def test_example_files_are_valid_and_follow_the_package_convention(backend):
     cal = load_calibration(EXAMPLES / f"{backend}.yaml")  # validation: device_range, safe pose inside the limits
     assert cal.backend == backend
     assert [j.name for j in cal.joints] == ["right_wing_flap", "left_wing_flap"]
-    # Joint angles from the stroke-start pose, down-stroke positive (model.md): the safe pose is the start pose, and
+    # Joint angles from the stroke-start pose, down-stroke positive (docs/model.md): the safe pose is the start pose, and
     # every stroke the planner may send (0 .. 160 deg sweep) is inside the limits.
     assert cal.safe_pose == (0.0, 0.0)
     for joint in cal.joints:
@@ -46,9 +47,13 @@ def test_to_device_by_hand():
     assert cal.left.to_device(0.5) == 5045
     assert cal.right.to_device(0.0) == 6000
     assert cal.left.from_device(5045) == pytest.approx(0.5, abs=1e-3)
-    dxl = load_calibration(FIXTURES / "dynamixel.yaml")
-    # 4096 units per turn: 1 rad is 651.9 units past the neutral 2048.
-    assert dxl.right.to_device(1.0) == round(2048 + 4096 / (2 * math.pi))
+    dxl = load_calibration(FIXTURES / "dynamixel.yaml")  # limits [-0.8, 1.0] rad
+    # 4096 units per turn: 1 rad is 651.9 units past the neutral 2048; inside the limits, the nearest unit.
+    assert dxl.right.to_device(0.5) == round(2048 + 0.5 * 4096 / (2 * math.pi)) == 2374
+    # At the 1.0 rad limit the nearest unit, 2700 (2699.90 rounded), is 1.000155 rad: past the limit. Rounded
+    # inwards instead: 2699 = 0.998621 rad.
+    assert dxl.right.to_device(1.0) == 2699
+    assert dxl.right.from_device(2700) > 1.0 >= dxl.right.from_device(2699)
 
 
 def test_to_device_refuses_unlimited_angles():
@@ -80,6 +85,59 @@ def test_validation_names_the_key(edit, key):
 def test_unreadable_file(tmp_path):
     with pytest.raises(ValueError, match="cannot read"):
         load_calibration(tmp_path / "missing.yaml")
+
+
+def test_rounding_to_device_units_never_leaves_the_limits():
+    """Issue 13.9: the example Maestro calibration put -0.175 rad at 3977 qus = -0.175144 rad."""
+    maestro = load_calibration(EXAMPLES / "maestro.yaml")
+    right = maestro.right  # 4200 + 1273.24 * angle; -0.175 rad is 3977.18 qus
+    assert right.from_device(3977) < -0.175  # the nearest unit is outside ...
+    assert right.to_device(-0.175) == 3978 and right.from_device(3978) >= -0.175  # ... so it rounds inwards
+    assert maestro.left.to_device(-0.175) == 7990  # mirrored: 7768 + 222.82 = 7990.82, 7991 is outside
+    for cal in (maestro, load_calibration(EXAMPLES / "dynamixel.yaml"), load_calibration(FIXTURES / "maestro.yaml")):
+        for joint in cal.joints:
+            for angle in np.linspace(joint.min_angle, joint.max_angle, 2001):
+                units = joint.to_device(float(angle))
+                assert joint.min_angle <= joint.from_device(units) <= joint.max_angle
+                assert abs(joint.from_device(units) - angle) <= 1.0 / joint.scale  # at most one unit off
+
+
+SECRET = "hunter2-private-line"
+
+
+@pytest.mark.parametrize("text, line, column", [
+    (f"password: {SECRET}: x\n", 1, 31),           # mapping values are not allowed here (the 2nd colon)
+    (f"backend: maestro\njoints: [1, 2\n{SECRET}: 3\n", 3, 21),  # an unclosed flow sequence
+    (f"k: *{SECRET}\n", 1, 4),                     # an undefined alias: pyyaml quotes its name
+    (f"k: !!python/object:{SECRET} {{}}\n", 1, 4),  # a tag safe_load refuses: pyyaml quotes it
+])
+def test_a_yaml_error_names_the_file_line_and_column_and_never_quotes_it(tmp_path, text, line, column):
+    path = tmp_path / "private.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError) as raised:
+        load_calibration(path)
+    message = str(raised.value)
+    assert str(path) in message and f"line {line}, column {column}" in message, message
+    assert SECRET not in message and "password" not in message, message
+
+
+def test_a_validation_error_shows_no_text_of_the_file(tmp_path):
+    path = tmp_path / "other.yaml"
+    path.write_text(f"backend: {SECRET} with spaces\njoints: {{}}\n")
+    with pytest.raises(ValueError, match="backend") as raised:
+        load_calibration(path)
+    assert SECRET not in str(raised.value)
+
+
+def test_only_a_small_regular_file_is_read(tmp_path):
+    with pytest.raises(ValueError, match="not a regular file"):
+        load_calibration("/dev/zero")  # would never end
+    with pytest.raises(ValueError, match="cannot read"):
+        load_calibration(tmp_path)
+    big = tmp_path / "big.yaml"
+    big.write_text("# " + "x" * 70_000 + "\n")
+    with pytest.raises(ValueError, match="bytes"):
+        load_calibration(big)
 
 
 def limiter():

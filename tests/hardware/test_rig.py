@@ -63,7 +63,7 @@ def test_handshake_and_telemetry(rig):
     last = seen[-1]
     assert last.measured and last.status & Status.ARMED
     assert last.right == pytest.approx(0.3, abs=1e-5) and last.left == pytest.approx(0.3, abs=1e-5)
-    # Symmetric down-strokes cancel: no roll (model.md).
+    # Symmetric down-strokes cancel: no roll (docs/model.md).
     assert abs(last.roll) < 1e-6
     assert emu.seq_gaps == 0 and emu.reader.crc_errors == 0
     t, seq, setpoint = emu.setpoint_log[-1]
@@ -73,7 +73,7 @@ def test_handshake_and_telemetry(rig):
 def test_a_left_only_downstroke_banks_right(rig):
     backend, _ = rig
     seen = fly(backend, Ramp(0.0, 1.2, 0.4))
-    # model.md: a larger left sweep rolls the body to psi > 0 (REP 103 right bank).
+    # docs/model.md: a larger left sweep rolls the body to psi > 0 (REP 103 right bank).
     assert seen[-1].roll > 0.01
 
 
@@ -324,3 +324,20 @@ def test_the_emulated_rig_flies_a_planned_stroke_streamed_at_500_hz_as_predicted
     flown, rate = fly_offline(stroke, jitter=JITTERS[jitter])
     assert math.degrees(abs(flown - plan.predicted_roll)) < 0.05
     assert abs(rate) < 0.05
+
+
+def test_a_rig_restarting_in_place_is_handshaken_again_from_its_measured_wings(rig):
+    """The controller resets with the port up (no link loss): it answers SETPOINT with ERROR NOT_ARMED until a new
+    HELLO. The backend handshakes again (a new device session) and the limiter restarts from the wings it reports."""
+    backend, emu = rig
+    fly(backend, Ramp(0.6, 0.6, 0.3))
+    session = backend.session
+    emu.restart()  # power-up in place: unarmed, the emulated wings back at 0
+    assert wait_until(lambda: backend.session == session + 1, step=lambda: (
+        backend.send_setpoints(right=0.6, left=0.6, dt=0.002), backend.poll()), timeout=5.0)
+    assert backend.restarts_detected == 1 and backend.link_state is LinkState.CONNECTED
+    assert backend.limiter.last == pytest.approx((0.0, 0.0), abs=1e-5)  # restarted from where the wings are
+    out = backend.send_setpoints(right=0.6, left=0.6, dt=0.002)
+    assert out.rate_limited and out.right == pytest.approx(60.0 * 0.002, abs=1e-5)  # one limited step from there
+    seen = fly(backend, Ramp(0.3, 0.3, 0.2))
+    assert seen and seen[-1].status & Status.ARMED

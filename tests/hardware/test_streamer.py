@@ -40,9 +40,12 @@ class LoopBackend(ServoBackend):
     name = "rig"
     provides_feedback = True
 
-    def __init__(self, *, start: tuple[float, float] = (0.0, 0.0), **kwargs) -> None:
+    def __init__(self, *, start: tuple[float, float] = (0.0, 0.0), bias: float = 0.0, measured: bool = True,
+                 **kwargs) -> None:
         super().__init__(**kwargs)
         self.start = start  # where the handshake finds the servos [rad]
+        self.bias = bias  # the "servos" stand this far [rad] past every setpoint (a tracking error)
+        self.measured = measured  # False: positions are the commanded ones (a Maestro)
         self.roll, self.roll_rate = 0.0, 0.0  # what the roll encoder reads [rad], [rad/s]
         self.handshakes = 0
         self.sample_times: list[float] = []  # what each setpoint was stamped with [s]
@@ -64,8 +67,9 @@ class LoopBackend(ServoBackend):
     def _handle_rx(self, data: bytes) -> None:
         self.frames_received += 1
         right, left = self.limiter.last
-        self._telemetry = Telemetry(stamp=self._clock(), right=right, left=left, measured=True, roll=self.roll,
-                                    roll_rate=self.roll_rate)
+        bias = self.bias if self.measured else 0.0
+        self._telemetry = Telemetry(stamp=self._clock(), right=right + bias, left=left - bias, measured=self.measured,
+                                    roll=self.roll, roll_rate=self.roll_rate)
 
     def _reset_parsers(self) -> None:
         pass
@@ -81,12 +85,15 @@ def calibration(*, limits=(-1.0, 1.0), max_speed=100.0, safe_pose=(0.0, 0.0)):
         joints=dict(right_wing_flap=dict(channel=0, **joint), left_wing_flap=dict(channel=1, **joint))))
 
 
-def make(*, result_delay=2 * TICK, settle_time=2 * TICK, start=(0.0, 0.0), **cal):
+def make(*, result_delay=2 * TICK, settle_time=2 * TICK, start=(0.0, 0.0), bias=0.0, measured=True,
+         park_speed=None, **cal):
     clock = Clock()
-    backend = LoopBackend(calibration=calibration(**cal), start=start, clock=clock, keepalive_period=1000.0)
-    backend.open(port="loop://", baud=115200)
+    backend = LoopBackend(calibration=calibration(**cal), start=start, bias=bias, measured=measured, clock=clock,
+                          keepalive_period=1000.0)
+    backend.open(port="loop://", baud=115200, allow_loopback=True)
     player = StrokePlayer(watchdog_timeout=0.25, settle_time=settle_time, preposition_speed=1.0)
-    streamer = SetpointStreamer(backend=backend, player=player, period=TICK, result_delay=result_delay, clock=clock)
+    streamer = SetpointStreamer(backend=backend, player=player, period=TICK, result_delay=result_delay,
+                                park_speed=park_speed, clock=clock)
     return streamer, backend, clock
 
 
@@ -121,7 +128,8 @@ def test_a_stroke_result_comes_result_delay_after_the_finish_with_the_roll_flown
     # The roll at the start tick was 2/128 rad, the roll at release 12/128: flown 10/128; error = flown - 1/16.
     assert outcome.flown_roll == 10 / 128
     assert outcome.roll_error == 10 / 128 - 0.0625
-    assert math.isnan(outcome.max_wing_tracking_error)
+    # The loopback "servos" report exactly the setpoint sent before each telemetry frame: no tracking error.
+    assert outcome.max_wing_tracking_error == 0.0 and outcome.status == "flown" and outcome.reason == ""
     assert outcome.setpoints_rejected == outcome.setpoints_clamped == 0
     # The stroke's own setpoints went out: mid-stroke the right wing is where the stroke puts it 4 ticks in.
     assert reports[6].sent.right == pytest.approx(float(STROKE.wings(t=4 * TICK)[0]))
@@ -313,3 +321,139 @@ def test_bad_construction_parameters_are_refused():
     for period, delay in ((0.0, 0.0), (math.nan, 0.0), (TICK, -0.1), (TICK, math.inf)):
         with pytest.raises(ValueError):
             SetpointStreamer(backend=backend, player=player, period=period, result_delay=delay)
+
+
+# ---- what becomes of every stroke (issue 13.9) and the tracking error (issue 12.6) --------------------------------
+
+def fly_until(streamer, clock, k_from: int, k_to: int, **kwargs):
+    """Ticks k_from .. k_to - 1; returns (reports by tick, every result)."""
+    reports = {k: tick(streamer, clock, k, **kwargs) for k in range(k_from, k_to)}
+    return reports, [r for report in reports.values() for r in report.results]
+
+
+def test_the_tracking_error_is_measured_minus_commanded_and_nan_without_measured_positions():
+    # The "servos" stand 1/32 rad past (right) and short of (left) every setpoint.
+    streamer, backend, clock = make(bias=1 / 32)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=1), now=0.0)
+    _, results = fly_until(streamer, clock, 0, 16)
+    assert [r.ticket.command_id for r in results] == [1] and results[0].max_wing_tracking_error == 1 / 32
+    # A Maestro reports its commanded positions: no tracking error can be measured.
+    streamer, backend, clock = make(bias=1 / 32, measured=False)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=2), now=0.0)
+    _, results = fly_until(streamer, clock, 0, 16)
+    assert [r.ticket.command_id for r in results] == [2] and math.isnan(results[0].max_wing_tracking_error)
+
+
+def test_an_estop_mid_stroke_reports_it_interrupted_and_the_queued_ones_refused():
+    streamer, backend, clock = make()
+    streamer.activate()
+    for command_id in (1, 2, 3):
+        streamer.play(StrokeTicket(stroke=STROKE, command_id=command_id, predicted_roll=0.1), now=0.0)
+    reports, results = fly_until(streamer, clock, 0, 6, roll=0.0)  # stroke 1 started at tick 2
+    assert not results and [e.kind for e in reports[2].events] == ["started"]
+    tick(streamer, clock, 6, roll=3 / 64)  # the body has rolled 3/64 rad by the cut
+    cut = streamer.estop()
+    assert backend.estopped
+    assert [(r.ticket.command_id, r.status) for r in cut] == [(1, "interrupted"), (2, "refused"), (3, "refused")]
+    assert cut[0].reason == "e-stop" and cut[0].flown_roll == 3 / 64 and cut[0].roll_error == 3 / 64 - 0.1
+    assert cut[1].reason == cut[2].reason == "e-stop before the stroke started"
+    assert all(math.isnan(r.flown_roll) for r in cut[1:])
+    _, later = fly_until(streamer, clock, 7, 40)
+    assert later == []  # nothing else comes for them, and nothing flies
+
+
+def test_deactivate_mid_stroke_interrupts_it_and_parks_at_the_park_speed():
+    # 4 rad/s park speed at 1/64 s per tick: 1/16 rad per tick (the speed limit, 100 rad/s, is far above).
+    streamer, backend, clock = make(park_speed=4.0)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=5), now=0.0)
+    fly_until(streamer, clock, 0, 8)
+    position = backend.limiter.last
+    assert position[0] > 0.25
+    cut = streamer.deactivate()
+    assert [(r.ticket.command_id, r.status, r.reason) for r in cut] == [(5, "interrupted", "driver deactivated")]
+    reports, results = fly_until(streamer, clock, 8, 40)
+    path = [position] + [(r.sent.right, r.sent.left) for r in reports.values() if r.sent is not None]
+    steps = [max(abs(b[0] - a[0]), abs(b[1] - a[1])) for a, b in zip(path, path[1:])]
+    assert len(steps) >= 5 and max(steps) <= 1 / 16 + 1e-12 and path[-1] == (0.0, 0.0)
+    assert not streamer.parking and results == []
+
+
+def test_a_lost_link_mid_stroke_reports_it_interrupted_at_once_and_the_next_stroke_flies_after_the_reconnect():
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=1), now=0.0)
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=2), now=0.0)
+    fly_until(streamer, clock, 0, 5, roll=1 / 64)  # stroke 1 started at tick 2 (roll 1/64 then)
+    tick(streamer, clock, 5, roll=5 / 64)  # the last telemetry before the loss: 5/64 rad
+    backend._link.mark_down("unplugged")
+    report = tick(streamer, clock, 6, roll=9 / 64)  # nothing arrives any more: the roll up to the cut is 4/64
+    ((cut,),) = [report.results]
+    assert (cut.ticket.command_id, cut.status) == (1, "interrupted") and cut.reason.startswith("link lost during")
+    assert cut.flown_roll == 4 / 64 and report.sent is None
+    # Reconnect (the backoff is 50 ms) and handshake: a new device session; stroke 1 does not come back, 2 flies.
+    reports, results = fly_until(streamer, clock, 7, 40)
+    assert backend.handshakes == 2 and backend.link_state is LinkState.CONNECTED
+    assert [(r.ticket.command_id, r.status) for r in results] == [(2, "flown")]
+    assert [e.ticket.command_id for r in reports.values() for e in r.events] == [2, 2]
+
+
+def test_a_device_restart_mid_stroke_is_an_interrupted_stroke_without_a_roll():
+    """Issue 13.9: a device restart mid-stroke reported flown 0.0 from two device sessions."""
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=1), now=0.0)
+    fly_until(streamer, clock, 0, 5, roll=0.25)
+    backend.handshake()  # what a reconnect does: the device may have restarted (its encoder reads 0 again)
+    report = tick(streamer, clock, 5, roll=0.0)
+    ((cut,),) = [report.results]
+    assert (cut.ticket.command_id, cut.status) == (1, "interrupted") and "two device sessions" in cut.reason
+    assert math.isnan(cut.flown_roll) and math.isnan(cut.final_roll_rate)
+    _, results = fly_until(streamer, clock, 6, 40)
+    assert results == []
+
+
+def test_a_finished_stroke_whose_end_was_not_measured_yet_is_interrupted_by_a_lost_link():
+    streamer, backend, clock = make(result_delay=4 * TICK)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=1), now=0.0)
+    reports, results = fly_until(streamer, clock, 0, 12)  # finished at tick 10, due at 14
+    assert results == [] and any(e.kind == "finished" for e in reports[10].events)
+    backend._link.mark_down("unplugged")
+    ((cut,),) = [tick(streamer, clock, 12).results]
+    assert cut.status == "interrupted" and "before the stroke's end was measured" in cut.reason
+
+
+def test_non_finite_streamed_pairs_are_counted_as_rejected_inputs_active_or_not():
+    streamer, backend, clock = make()
+    assert not streamer.stream(right=math.nan, left=0.0, now=0.0)  # inactive: dropped, and counted
+    streamer.activate()
+    for pair in [(0.1, 0.1), (math.inf, 0.1), (0.1, -math.inf), (math.nan, math.nan)]:
+        assert streamer.stream(right=pair[0], left=pair[1], now=0.0)
+    assert streamer.inputs_rejected == 4
+
+
+def test_close_with_the_safe_pose_parks_through_the_limiter_never_in_one_jump():
+    # Found at (1/2, 1/4); 4 rad/s limit at 1/64 s: 1/16 rad per step, 8 steps for the right wing.
+    streamer, backend, clock = make(start=(0.5, 0.25), max_speed=4.0)
+    sent = []
+    original = backend.send_setpoints
+
+    def record(**kwargs):
+        out = original(**kwargs)
+        sent.append((out.right, out.left))
+        return out
+
+    backend.send_setpoints = record
+    outcomes = streamer.close(safe_pose=True, sleep=lambda s: None)
+    assert outcomes == ()
+    assert sent == [(0.5 - i / 16, max(0.25 - i / 16, 0.0)) for i in range(1, 9)]
+    assert backend.link_state is LinkState.CLOSED
+    # With the e-stop latched nothing is sent at all.
+    streamer, backend, clock = make(start=(0.5, 0.25))
+    streamer.estop()
+    frames = backend.frames_sent
+    streamer.close(safe_pose=True, sleep=lambda s: None)
+    assert backend.frames_sent == frames and backend.limiter.last == (0.5, 0.25)

@@ -72,3 +72,25 @@ def test_bad_timings_are_rejected(name):
     kwargs[name] = math.nan
     with pytest.raises(ValueError, match=name):
         StrokePlayer(**kwargs)
+
+
+def test_waiting_lists_the_strokes_not_started_and_abort_drops_only_the_flying_one():
+    player = StrokePlayer(watchdog_timeout=0.2, settle_time=0.01)
+    for command_id in (1, 2, 3):
+        player.play(StrokeTicket(stroke=STROKE, command_id=command_id))
+    assert [t.command_id for t in player.waiting()] == [1, 2, 3] and player.abort() is None
+    player.setpoint(now=0.0, position=(0.2, 0.0))  # 1 is taken: the wings are brought to the start pose for it
+    assert player.phase is Phase.PREPOSITION and [t.command_id for t in player.waiting()] == [1, 2, 3]
+    assert player.abort() is None  # not flying: nothing to abort
+    _, events = player.setpoint(now=0.02, position=(0.0, 0.0))  # at the pose since 0 s, settle_time 0.01 s later
+    assert [e.kind for e in events] == ["started"] and [t.command_id for t in player.waiting()] == [2, 3]
+    aborted = player.abort()
+    assert aborted.command_id == 1 and player.phase is Phase.IDLE
+    # The next one is taken from the start pose as usual; the aborted one never comes back.
+    started = []
+    now = 0.05
+    while now < 0.5:
+        _, events = player.setpoint(now=now, position=(0.0, 0.0))
+        started += [e.ticket.command_id for e in events if e.kind == "started"]
+        now += 0.001
+    assert started == [2, 3]

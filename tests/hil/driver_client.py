@@ -5,6 +5,9 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from lifecycle_msgs.msg import Transition
 from lifecycle_msgs.srv import ChangeState, GetState
+from rcl_interfaces.msg import Log
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -13,6 +16,7 @@ from rollflap_ros.msg import DownstrokeProfile, RollCommand, RollState, StrokeRe
 from support import Collector, installed_executable, spin_until
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+DRIVER_DIAGNOSTICS = "rollflap_ros: driver"  # the DiagnosticStatus name of the driver's /diagnostics
 TRANSITIONS = {"configure": Transition.TRANSITION_CONFIGURE, "activate": Transition.TRANSITION_ACTIVATE,
                "deactivate": Transition.TRANSITION_DEACTIVATE, "cleanup": Transition.TRANSITION_CLEANUP}
 
@@ -31,18 +35,20 @@ class DriverClient:
         self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.states, self.joints, self.results, self.diagnostics = Collector(), Collector(), Collector(), Collector()
-        self.profiles_seen = Collector()
+        self.profiles_seen, self.rosout = Collector(), Collector()
         self.node.create_subscription(RollState, "/roll_state", self.states, qos_profile_sensor_data)
         self.node.create_subscription(JointState, "/joint_states", self.joints, qos_profile_sensor_data)
         self.node.create_subscription(StrokeResult, "/stroke_result", self.results, QOS)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics, 10)
         self.node.create_subscription(DownstrokeProfile, "/downstroke_profile", self.profiles_seen, QOS)
+        self.node.create_subscription(Log, "/rosout", self.rosout, QOS)
         self.profiles = self.node.create_publisher(DownstrokeProfile, "/downstroke_profile", QOS)
         self.commands = self.node.create_publisher(RollCommand, "/roll_command", QOS)
         self.wing_commands = self.node.create_publisher(JointState, "/wing_commands", 10)
         self._change = self.node.create_client(ChangeState, "/driver/change_state")
         self._get = self.node.create_client(GetState, "/driver/get_state")
         self._estop = self.node.create_client(Trigger, "/driver/estop")
+        self._set_parameters = self.node.create_client(SetParameters, "/driver/set_parameters")
         assert self._change.wait_for_service(timeout_sec=20.0), process.output()
         assert self._get.wait_for_service(timeout_sec=10.0), process.output()
 
@@ -65,13 +71,42 @@ class DriverClient:
         assert self._estop.wait_for_service(timeout_sec=10.0)
         return self._call(self._estop, Trigger.Request())
 
+    def set_parameters(self, **values) -> list:
+        """Set driver parameters; the SetParametersResult of each."""
+        assert self._set_parameters.wait_for_service(timeout_sec=10.0)
+        request = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                    for k, v in values.items()])
+        return list(self._call(self._set_parameters, request).results)
+
+    def profile(self, command_id: int, *, duration: float, sweep_right: float, sweep_left: float,
+                peak: float = 0.5, predicted_roll: float = 0.0) -> DownstrokeProfile:
+        """Publish a feasible DownstrokeProfile (angles rad, duration s) straight to the driver; return it."""
+        msg = DownstrokeProfile(command_id=command_id, feasible=True, profile="triangular", stroke_duration=duration,
+                                sweep_right=sweep_right, sweep_left=sweep_left, peak_time_right=peak,
+                                peak_time_left=peak, requested_roll=predicted_roll, predicted_roll=predicted_roll,
+                                predicted_roll_rate=0.0)
+        self.profiles.publish(msg)
+        return msg
+
+    def result_for(self, command_id: int, timeout: float):
+        """The StrokeResult with ``command_id`` (waits for it), or None."""
+        def found():
+            return next((r for r in self.results.messages if r.command_id == command_id), None)
+        self.wait(lambda: found() is not None, timeout)
+        return found()
+
+    def diag_value(self, key: str, default: str = "") -> str:
+        return self.diag()[2].get(key, default)
+
     def stream(self, right: float, left: float) -> None:
         self.wing_commands.publish(JointState(name=["right_wing_flap", "left_wing_flap"], position=[right, left]))
 
     def diag(self) -> tuple[int, str, dict]:
-        if not self.diagnostics.messages:
+        """(level, message, values) of the driver's latest /diagnostics status (other nodes publish there too)."""
+        status = next((s for msg in reversed(self.diagnostics.messages) for s in msg.status
+                       if s.name == DRIVER_DIAGNOSTICS), None)
+        if status is None:
             return -1, "", {}
-        status = self.diagnostics.messages[-1].status[0]
         level = status.level if isinstance(status.level, int) else int.from_bytes(status.level, "little")
         return level, status.message, {kv.key: kv.value for kv in status.values}
 

@@ -46,6 +46,9 @@ def _serve(conn, port: str, c_star: float, stroke_duration: float) -> None:
                     s = rig.sim.state
                     conn.send(dict(roll=s.roll, roll_rate=s.roll_rate, wings=tuple(rig.wings), steps=rig.steps,
                                    overruns=rig.overruns, status=int(rig.status)))
+            elif command == "replug":
+                rig.replug()  # a device restart: the pty goes away and comes back, the rig powers up again
+                conn.send(True)
             elif command == "stop":
                 conn.send(True)
                 return
@@ -88,6 +91,10 @@ class RigProcess:
 
     def state(self) -> dict:
         return self._call("state")
+
+    def replug(self) -> None:
+        """Restart the device: unplug, power up, plug in again (the port's link stays where it was)."""
+        self._call("replug")
 
     def stop(self) -> None:
         if self._proc.is_alive():

@@ -97,6 +97,9 @@ def hil(request, ros_context, start_process, tmp_path):
     assert driver.transition("activate"), driver_proc.output()
     assert driver.wait(lambda: driver.commands.get_subscription_count() > 0 and len(driver.states) > 0, 15.0), \
         planner.output()
+    # The planner's profiles reach the driver only once its publisher matched the driver's subscription: the driver
+    # counts the matched publishers (the planner and this client) in /diagnostics.
+    assert driver.wait(lambda: int(driver.diag_value("profile_publishers", "0")) >= 2, 15.0), driver.diag()
     yield rig, driver
     driver.transition("deactivate")
     driver.close()

@@ -1,4 +1,4 @@
-"""Roll dynamics: the adaptive reference, the fast batch RK4, and the identities and limits of model.md."""
+"""Roll dynamics: the adaptive reference, the fast batch RK4, and the identities and limits of docs/model.md."""
 
 import numpy as np
 import pytest

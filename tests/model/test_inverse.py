@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rollflap_ros.model.dynamics import simulate
-from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlanner
+from rollflap_ros.model.inverse import MAX_TRAJECTORY_POINTS, PlannerLimits, PlannerPolicy, RollPlanner, trajectory_rate
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.zero_momentum import solve_peak_times_reference
 
@@ -179,3 +179,120 @@ def test_sample_covers_the_stroke_in_si_units(planners):
     assert abs(qd_r[0]) + abs(qd_r[-1]) < 1e-12
     with pytest.raises(ValueError, match="rate_hz"):
         plan.sample(rate_hz=0.0)
+
+
+# --- issue 13 item 4: limits that leave no stroke are out of reach, with the reason (they raised before)
+@pytest.mark.parametrize("speed", [8.0, 5.0])  # the shipped Maestro and Dynamixel calibrations' max_speed [rad/s]
+@pytest.mark.parametrize("duration", [0.1, 0.15, 0.2])
+def test_a_speed_limit_that_leaves_no_differential_sweep_is_out_of_reach_with_the_reason(speed, duration):
+    planner = RollPlanner(params=ModelParams(c_star=1.0), limits=PlannerLimits(max_wing_speed=speed),
+                          reference_duration=0.1)
+    assert planner.reachable_range(stroke_duration=duration) == (0.0, 0.0)
+    cap = speed * duration / 2
+    for roll in (0.2, -0.5):
+        plan = planner.plan(roll=roll, stroke_duration=duration)
+        assert not plan.feasible
+        assert plan.reason.startswith("out of reach: requested"), plan.reason
+        limit = f"max_wing_speed {speed:g} rad/s allows sweeps up to {math.degrees(cap):.1f} deg at t_f = {duration:g} s"
+        assert limit in plan.reason and "reachable [0.0, 0.0] deg" in plan.reason
+        assert f"longer than {2 * math.radians(90.0) / speed:.3g} s" in plan.reason  # where the cap is nominal_sweep
+        # The nearest reachable stroke is the symmetric one: no roll, within the speed limit.
+        assert plan.has_stroke and plan.sweep_right == plan.sweep_left == pytest.approx(cap)
+        assert plan.predicted_roll == 0.0
+    level = planner.plan(roll=0.0, stroke_duration=duration)
+    assert level.feasible and level.sweep_right == level.sweep_left and level.peak_right == level.peak_left == 0.5
+    assert abs(reference(level)[0]) <= ROLL_TOL and abs(reference(level)[1]) <= RATE_TOL
+    _, _, _, qd_r, qd_l, _, _ = level.sample(rate_hz=10000.0)
+    assert max(np.abs(qd_r).max(), np.abs(qd_l).max()) <= speed * (1 + 1e-9)
+
+
+def test_the_same_speed_limit_flies_longer_strokes():
+    planner = RollPlanner(params=ModelParams(c_star=1.0), limits=PlannerLimits(max_wing_speed=5.0),
+                          reference_duration=0.1)
+    low, high = planner.reachable_range(stroke_duration=1.0)
+    assert high > math.radians(10.0) and low < -math.radians(10.0)
+    plan = planner.plan(roll=0.5 * high, stroke_duration=1.0)
+    assert plan.feasible, plan.reason
+    _, _, _, qd_r, qd_l, _, _ = plan.sample(rate_hz=10000.0)
+    assert max(np.abs(qd_r).max(), np.abs(qd_l).max()) <= 5.0 * (1 + 1e-9)
+
+
+def test_max_sweep_equal_to_the_nominal_sweep_leaves_only_the_level_stroke():
+    planner = RollPlanner(params=ModelParams(c_star=1.0), limits=PlannerLimits(max_sweep=math.radians(90.0)),
+                          reference_duration=0.1)
+    assert planner.reachable_range(stroke_duration=0.1) == (0.0, 0.0)
+    plan = planner.plan(roll=0.3, stroke_duration=0.1)
+    assert not plan.feasible and "max_sweep 90.0 deg" in plan.reason and "nominal_sweep below max_sweep" in plan.reason
+    assert planner.plan(roll=0.0, stroke_duration=0.1).feasible
+
+
+def test_an_acceleration_limit_that_leaves_no_peak_time_is_out_of_reach_with_the_reason():
+    planner = RollPlanner(params=ModelParams(c_star=1.0), limits=PlannerLimits(max_wing_accel=50.0),
+                          reference_duration=0.1)
+    assert planner.reachable_range(stroke_duration=0.1) == (0.0, 0.0)
+    for roll in (0.0, 0.2):
+        plan = planner.plan(roll=roll, stroke_duration=0.1)
+        assert not plan.feasible and not plan.has_stroke
+        assert plan.reason.startswith("out of reach") and "max_wing_accel 50 rad/s^2 allows no stroke" in plan.reason
+    # The reason's way out holds: past the duration it names, there are strokes again.
+    longer = float(plan.reason.split("a stroke longer than ")[1].split(" s")[0])
+    assert planner.reachable_range(stroke_duration=1.5 * longer)[1] > 0.0
+
+
+# --- issue 13 item 6: a pinned reference table, a real LRU, and builds off the answering path
+def _limited(**kwargs):
+    """A planner whose every stroke duration needs its own table (the speed limit depends on t_f), cheap to build."""
+    return RollPlanner(params=ModelParams(c_star=1.0), limits=PlannerLimits(max_wing_speed=35.0),
+                       reference_duration=0.1, **kwargs)
+
+
+def test_the_cache_is_lru_and_never_evicts_the_reference_duration():
+    planner = _limited(cache_size=2)
+    built = lambda: planner.counters().tables_built  # noqa: E731
+    assert built() == 1  # the reference duration's, at construction
+    for duration in (0.11, 0.12):
+        assert planner.plan(roll=0.1, stroke_duration=duration).feasible
+    assert built() == 3
+    assert planner.plan(roll=0.1, stroke_duration=0.11).feasible  # 0.11 is now the most recently used
+    assert planner.plan(roll=0.1, stroke_duration=0.13).feasible  # evicts 0.12, the least recently used
+    assert built() == 4 and planner.counters().tables_cached == 2
+    assert planner.plan(roll=0.1, stroke_duration=0.11).feasible and built() == 4  # kept
+    assert planner.plan(roll=0.1, stroke_duration=0.1).feasible and built() == 4  # pinned, never rebuilt
+    assert planner.plan(roll=0.1, stroke_duration=0.12).feasible and built() == 5  # evicted before
+
+
+def test_background_builds_never_block_an_answer_and_the_queue_is_bounded():
+    planner = _limited(background_builds=True, build_queue_size=2)
+    try:
+        first = planner.plan(roll=0.1, stroke_duration=0.11)
+        assert not first.feasible and not first.has_stroke
+        assert "table for t_f = 0.11 s is being built" in first.reason and "retry" in first.reason
+        assert "being built" in planner.plan(roll=0.1, stroke_duration=0.12).reason
+        full = planner.plan(roll=0.1, stroke_duration=0.13)
+        assert full.reason.startswith("table build queue full") and "retry" in full.reason, full.reason
+        # While those builds are waiting, the built (reference) duration is answered at once.
+        assert planner.counters().builds_waiting >= 1
+        assert planner.plan(roll=0.1, stroke_duration=0.1).feasible
+        assert planner.counters().builds_waiting >= 1  # ... and was not queued behind them
+        assert planner.wait_for_builds(timeout=120.0)
+        counters = planner.counters()
+        assert (counters.builds_queued, counters.builds_refused, counters.tables_built) == (2, 1, 3)
+        for duration in (0.11, 0.12):
+            assert planner.plan(roll=0.1, stroke_duration=duration).feasible
+        assert "being built" in planner.plan(roll=0.1, stroke_duration=0.13).reason  # room again: queued now
+    finally:
+        planner.close()
+    assert "shutting down" in planner.plan(roll=0.1, stroke_duration=0.14).reason
+
+
+# --- issue 13 item 9: a bounded answer
+@pytest.mark.parametrize("duration, rate, points", [(0.1, 500.0, 51), (10.0, 500.0, 1001), (10.0, 20000.0, 1001),
+                                                    (0.1, 20000.0, 1001), (0.005, 20000.0, 101), (1.0, 1000.0, 1001)])
+def test_the_trajectory_rate_is_lowered_so_that_a_stroke_has_at_most_max_points(planners, duration, rate, points):
+    plan = planners["tri-plain"].plan(roll=0.2, stroke_duration=duration)
+    assert plan.feasible, plan.reason
+    t, q_r, *_ = plan.sample(rate_hz=trajectory_rate(stroke_duration=duration, rate_hz=rate))
+    assert t.size == points <= MAX_TRAJECTORY_POINTS
+    assert t[-1] == pytest.approx(duration) and q_r[-1] == pytest.approx(plan.sweep_right)
+    with pytest.raises(ValueError, match="max_points"):
+        trajectory_rate(stroke_duration=duration, rate_hz=rate, max_points=1)

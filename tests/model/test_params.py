@@ -1,4 +1,4 @@
-"""Parameter validation and the physical → dimensionless conversion of model.md."""
+"""Parameter validation and the physical → dimensionless conversion of docs/model.md."""
 
 import math
 

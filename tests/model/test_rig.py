@@ -53,7 +53,7 @@ def test_reset_and_bad_input():
 
 from rollflap_ros.model.aero import wing_torque  # noqa: E402
 from rollflap_ros.model.dynamics import momentum_rate, roll_rate_from_momentum  # noqa: E402
-from rollflap_ros.model.rig import _wing_torque_scalar  # noqa: E402
+from rollflap_ros.model.aero import wing_torque_scalar  # noqa: E402
 
 
 def test_the_scalar_torque_is_aero_wing_torque_over_a_grid_including_small_ratios_and_u_zero():
@@ -63,7 +63,7 @@ def test_the_scalar_torque_is_aero_wing_torque_over_a_grid_including_small_ratio
     checked = 0
     for u in us:
         expected = wing_torque(w=ws, u=u)
-        got = np.array([_wing_torque_scalar(float(w), float(u)) for w in ws])
+        got = np.array([wing_torque_scalar(w=float(w), u=float(u)) for w in ws])
         # Both branch edges are inside the grid: |w| ≪ u (series), |w| ≈ 0.1 u (switch), |w| ≫ u (closed form).
         np.testing.assert_allclose(got, expected, rtol=1e-14, atol=0.0)
         assert np.array_equal(np.sign(got), np.sign(expected))
@@ -71,9 +71,9 @@ def test_the_scalar_torque_is_aero_wing_torque_over_a_grid_including_small_ratio
     assert checked > 10_000
     # The switch between series and closed form sits at exactly the same |w| / u, on both sides of it.
     for w in (np.nextafter(1.0, 0.0), 1.0, np.nextafter(1.0, 2.0)):
-        assert _wing_torque_scalar(w, 10.0) == pytest.approx(float(wing_torque(w=w, u=10.0)), rel=1e-15)
-    assert math.isnan(_wing_torque_scalar(math.nan, 1.0)) and math.isnan(float(wing_torque(w=math.nan, u=1.0)))
-    assert _wing_torque_scalar(math.inf, 1.0) == float(wing_torque(w=math.inf, u=1.0)) == -math.inf
+        assert wing_torque_scalar(w=w, u=10.0) == pytest.approx(float(wing_torque(w=w, u=10.0)), rel=1e-15)
+    assert math.isnan(wing_torque_scalar(w=math.nan, u=1.0)) and math.isnan(float(wing_torque(w=math.nan, u=1.0)))
+    assert wing_torque_scalar(w=math.inf, u=1.0) == float(wing_torque(w=math.inf, u=1.0)) == -math.inf
 
 
 class _NumpyDerivsRig(RigSimulator):

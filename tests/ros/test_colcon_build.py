@@ -30,7 +30,7 @@ def test_colcon_builds_the_package_and_the_result_can_be_sourced(tmp_path):
     env = dict(os.environ, AMENT_PREFIX_PATH=str(VENV), CMAKE_PREFIX_PATH=str(VENV))
     build = subprocess.run(
         [str(colcon), "build", "--event-handlers", "console_direct-",
-         "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=OFF",
+         "--cmake-args", f"-DPython3_EXECUTABLE={sys.executable}", "-DBUILD_TESTING=ON",
          f"-DCMAKE_PROJECT_INCLUDE={REPO / 'cmake' / 'pypi_wheels_fixup.cmake'}"],
         cwd=workspace, env=env, capture_output=True, text=True, timeout=600)
     assert build.returncode == 0, build.stdout[-4000:] + build.stderr[-4000:]
@@ -52,3 +52,9 @@ def test_colcon_builds_the_package_and_the_result_can_be_sourced(tmp_path):
     module_file, command_id = sourced.stdout.split()
     assert Path(module_file).is_relative_to(workspace / "install"), module_file
     assert command_id == "0"
+
+    # `colcon test` runs the package's pytest suite: it is registered with CTest.
+    listed = subprocess.run(["ctest", "-N"], cwd=workspace / "build" / "rollflap_ros", env=env, capture_output=True,
+                            text=True, timeout=120)
+    assert listed.returncode == 0, listed.stdout + listed.stderr
+    assert "rollflap_ros_pytest" in listed.stdout, listed.stdout

@@ -15,12 +15,29 @@ import yaml
 
 from rollflap_ros.hardware.calibration import BACKENDS, load_calibration
 from rollflap_ros.messages import ROLL_JOINT, WING_JOINTS
+from rollflap_ros.node_process import package_prefix
 from support import REPO
 
 LAUNCH = REPO / "launch_scripts"
-INSTALLED_SHARE = Path(sys.prefix) / "share" / "rollflap_ros" / "launch"
-INSTALLED_LIB = Path(sys.prefix) / "lib" / "rollflap_ros"
+INSTALLED_SHARE = package_prefix() / "share" / "rollflap_ros" / "launch"
+INSTALLED_LIB = package_prefix() / "lib" / "rollflap_ros"
 ALLOWED_IMPORTS = {"launch", "launch_ros", "ament_index_python", "lifecycle_msgs", "os"}
+# The launch and launch_ros names the launch files may use: each is in Jazzy (launch 3.4.3, launch_ros 0.26.6, read
+# in their jazzy-branch sources) and in Kilted. Anything newer (e.g. PathJoinSubstitution with nested lists, from
+# ros2/launch #838) fails on Jazzy, which the README promises.
+JAZZY_API = {
+    "launch": {"LaunchDescription", "LaunchContext"},
+    "launch.actions": {"DeclareLaunchArgument", "EmitEvent", "ExecuteProcess", "GroupAction", "IncludeLaunchDescription",
+                       "LogInfo", "OpaqueFunction", "RegisterEventHandler", "TimerAction"},
+    "launch.conditions": {"IfCondition", "UnlessCondition"},
+    "launch.events": {"matches_action"},
+    "launch.launch_description_sources": {"PythonLaunchDescriptionSource"},
+    "launch.substitutions": {"EqualsSubstitution", "FindExecutable", "LaunchConfiguration", "NotEqualsSubstitution",
+                             "PathJoinSubstitution"},
+    "launch_ros.actions": {"LifecycleNode", "Node", "PushRosNamespace"},
+    "launch_ros.event_handlers": {"OnStateTransition"},
+    "launch_ros.events.lifecycle": {"ChangeState"},
+}
 LAUNCH_FILES = sorted(LAUNCH.glob("*.launch.py"))
 
 
@@ -41,6 +58,9 @@ def test_a_launch_file_uses_only_launch_api_and_names_only_installed_things(path
             continue
         for module in modules:
             assert module.split(".")[0] in ALLOWED_IMPORTS, f"{path.name} imports {module}"
+            if isinstance(node, ast.ImportFrom) and module.split(".")[0] in ("launch", "launch_ros"):
+                names = {alias.name for alias in node.names}
+                assert names <= JAZZY_API.get(module, set()), f"{path.name}: {names - JAZZY_API.get(module, set())}"
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
 
     for call in (n for n in ast.walk(tree) if isinstance(n, ast.Call)):
@@ -49,6 +69,15 @@ def test_a_launch_file_uses_only_launch_api_and_names_only_installed_things(path
         if isinstance(package, ast.Constant) and package.value == "rollflap_ros":
             assert isinstance(executable, ast.Constant)
             assert (INSTALLED_LIB / executable.value).exists(), executable.value
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    names = {getattr(c.func, "id", getattr(c.func, "attr", None)) for c in calls}
+    # Launch arguments are data, never code: conditions and substitutions instead of PythonExpression.
+    assert "PythonExpression" not in names, path.name
+    for call in calls:
+        if getattr(call.func, "id", None) == "PathJoinSubstitution":
+            (parts,) = call.args
+            assert not any(isinstance(p, (ast.List, ast.Tuple)) for p in parts.elts), \
+                f"{path.name}: nested lists in PathJoinSubstitution need Kilted's launch"
     for constant in (n for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)):
         # File names (not a suffix joined to a substitution, as hil.launch.py does for calibration/<backend>.yaml).
         if constant.value.endswith((".yaml", ".urdf", ".launch.py")) and not constant.value.startswith("."):
@@ -65,20 +94,23 @@ def test_every_backend_has_an_installed_example_calibration_that_loads():
 
 
 def test_the_parameter_file_sets_only_parameters_the_nodes_declare():
+    from rollflap_ros.driver_node import DRIVER_PARAMS
     from rollflap_ros.planner_node import PLANNER_PARAMS
     from rollflap_ros.sim_node import SIM_PARAMS
 
     raw = yaml.safe_load((LAUNCH / "rollflap.yaml").read_text())
-    declared = {"planner": {s.name for s in PLANNER_PARAMS}, "sim": {s.name for s in SIM_PARAMS}}
-    shared = set(raw["/**"]["ros__parameters"])
-    assert shared <= declared["planner"] & declared["sim"]
-    for node, names in declared.items():
-        assert set(raw[node]["ros__parameters"]) <= names, node
-        for spec in (PLANNER_PARAMS if node == "planner" else SIM_PARAMS):
-            value = raw[node]["ros__parameters"].get(spec.name, raw["/**"]["ros__parameters"].get(spec.name))
-            if value is not None:
-                # rclpy refuses a YAML int for a double parameter: the file must carry the declared type.
-                assert type(value) is type(spec.default), (node, spec.name, value)
+    assert list(raw) == ["/**"]  # a node-specific entry would beat a user's override (see the file's header)
+    specs = {s.name: s for s in (*PLANNER_PARAMS, *SIM_PARAMS, *DRIVER_PARAMS)}
+    for name, value in raw["/**"]["ros__parameters"].items():
+        assert name in specs, name
+        # rclpy refuses a YAML int for a double parameter: the file must carry the declared type.
+        assert type(value) is type(specs[name].default), (name, value)
+    # A name two nodes declare must mean the same thing in both: the file gives it once, to every node.
+    shared = {s.name for s in PLANNER_PARAMS} & {s.name for s in SIM_PARAMS}
+    for name in shared:
+        planner = next(s for s in PLANNER_PARAMS if s.name == name)
+        sim = next(s for s in SIM_PARAMS if s.name == name)
+        assert (planner.default, planner.unit, planner.low, planner.high) == (sim.default, sim.unit, sim.low, sim.high)
 
 
 def test_the_urdf_declares_the_rig_joints_with_rep103_axes_and_down_stroke_positive_wings():

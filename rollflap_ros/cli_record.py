@@ -1,0 +1,98 @@
+"""``rollflap record --out FILE.mcap``: record the rig's topics and its nodes' parameters to an MCAP file.
+
+The plain-machine equivalent of ``ros2 bag record -s mcap`` for this package (rosbag2 is not on PyPI), in the same
+file layout, so the file opens in Foxglove, PlotJuggler and ``ros2 bag info``. By default it records every topic of
+the package in ``--namespace`` (``roll_command``, ``downstroke_profile``, ``roll_state``, ``joint_states``,
+``stroke_result``, ``wing_commands``) and ``/diagnostics``, plus the parameters of each rollflap node there. It stops
+after ``--duration`` seconds, or on Ctrl-C or SIGTERM, writes out everything received, closes the file and prints
+the counts per topic and ``recorded N messages on K topics in S s to FILE`` (exit status 0; 1 if the file could not
+be written; 2 for bad arguments).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``record`` on an argparse sub-parser collection and return its parser."""
+    parser = subparsers.add_parser("record", help="record the rig's topics and parameters to an MCAP file",
+                                   description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
+    parser.add_argument("--topics", nargs="+", metavar="TOPIC",
+                        help="topics to record, relative to --namespace or absolute (default: every topic of the "
+                             "package and /diagnostics); other topics are recorded once a publisher appears")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at Ctrl-C)")
+    parser.add_argument("--namespace", default="/", help="ROS namespace of the rig, e.g. /rig_a (default: the root)")
+    parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
+                        help="MCAP chunk compression (default zstd; rosbag2 writes none by default)")
+    parser.add_argument("--overwrite", action="store_true", help="replace FILE if it exists")
+    parser.set_defaults(func=run)
+    return parser
+
+
+def _check(args: argparse.Namespace) -> Path:
+    out = Path(args.out)
+    if args.duration is not None and not args.duration > 0:
+        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    if out.exists() and not args.overwrite:
+        raise ValueError(f"{out} exists (give --overwrite to replace it)")
+    if out.is_dir():
+        raise ValueError(f"{out} is a folder; give a file name, e.g. {out / 'run.mcap'}")
+    if not out.parent.is_dir():
+        raise ValueError(f"no folder {out.parent} to write {out.name} in")
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    """Record until ``--duration`` elapses or SIGINT/SIGTERM; print the counts; return the exit status."""
+    out = _check(args)
+    stop = threading.Event()
+    reason: list[str] = []
+
+    def request_stop(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
+        reason.append(signal.Signals(signum).name)
+        stop.set()
+        # Later signals (a second Ctrl-C, `ros2 launch` forwarding one) must not cut the file short.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    from rollflap_ros.recording import Recorder
+
+    def say(line: str) -> None:
+        print(line, flush=True)
+
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        recorder = Recorder(out=out, topics=args.topics, namespace=args.namespace, compression=args.compression,
+                            log=say)
+        recorder.start()
+        deadline = args.duration
+        while not stop.is_set() and recorder.running:
+            remaining = None if deadline is None else deadline - recorder.elapsed
+            if remaining is not None and remaining <= 0:
+                reason.append("duration")
+                break
+            # Event.wait returns as soon as a signal handler sets it (handlers run in this, the main, thread).
+            stop.wait(0.1 if remaining is None else min(0.1, remaining))
+        summary = recorder.stop(reason=reason[0] if reason else "shutdown")
+    finally:
+        rclpy.try_shutdown()
+    print(summary.table())
+    print(summary.line(), flush=True)
+    if recorder.failed is not None or summary.stop_reason.startswith("error"):
+        print(f"rollflap record: {summary.stop_reason}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,81 @@
+"""Two rigs side by side in one ROS graph: each planner + sim pair in its own namespace (`-r __ns:=/rig_a`).
+
+Every topic and service of the package is relative, so a namespace moves all of them; /diagnostics and /clock stay
+global (a diagnostics aggregator and use_sim_time expect them there; hardware_id tells the rigs apart).
+"""
+from __future__ import annotations
+
+import math
+
+import pytest
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_srvs.srv import Trigger
+
+from rollflap_ros.msg import DownstrokeProfile, RollCommand, StrokeResult
+from rollflap_ros.srv import PlanRoll
+from support import REPO, Collector, installed_executable, spin_until
+
+pytestmark = pytest.mark.ros
+QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+PARAMS_FILE = str(REPO / "launch_scripts" / "rollflap.yaml")
+RIGS = ("/rig_a", "/rig_b")
+
+
+def test_two_rigs_in_two_namespaces_answer_and_fly_only_their_own_commands(ros_context, start_process):
+    for namespace in RIGS:
+        for executable in ("planner_node", "sim_node"):
+            start_process([installed_executable(executable), "--ros-args", "--params-file", PARAMS_FILE,
+                           "-r", f"__ns:={namespace}"], name=f"{executable}{namespace.replace('/', '_')}")
+    node = rclpy.create_node("namespace_probe", context=ros_context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    profiles = {ns: Collector() for ns in RIGS}
+    results = {ns: Collector() for ns in RIGS}
+    commands = {}
+    for ns in RIGS:
+        node.create_subscription(DownstrokeProfile, f"{ns}/downstroke_profile", profiles[ns], QOS)
+        node.create_subscription(StrokeResult, f"{ns}/stroke_result", results[ns], QOS)
+        commands[ns] = node.create_publisher(RollCommand, f"{ns}/roll_command", QOS)
+
+    # Nothing of the package is left in the root namespace.
+    def graph_ready():
+        topics = dict(node.get_topic_names_and_types())
+        return all(f"{ns}/{name}" in topics for ns in RIGS for name in
+                   ("roll_command", "downstroke_profile", "roll_state", "joint_states", "stroke_result"))
+    assert spin_until(node, graph_ready, timeout=30.0, executor=executor), node.get_topic_names_and_types()
+    topics = dict(node.get_topic_names_and_types())
+    for name in ("/roll_command", "/downstroke_profile", "/roll_state", "/joint_states", "/stroke_result"):
+        assert name not in topics, name
+
+    for ns in RIGS:
+        assert spin_until(node, lambda: commands[ns].get_subscription_count() > 0
+                          and node.count_subscribers(f"{ns}/downstroke_profile") >= 2, timeout=30.0,
+                          executor=executor)
+    # The sim must have discovered its planner before the first answer goes out: warm each rig up until it flies.
+    for ns, roll in zip(RIGS, (0.2, -0.3)):
+        command_id = 1
+        while not any(r.command_id == command_id for r in results[ns].messages):
+            command_id += 1
+            assert command_id < 40, f"{ns} never flew a command"
+            commands[ns].publish(RollCommand(id=command_id, roll_angle=roll))
+            spin_until(node, lambda: any(r.command_id == command_id for r in results[ns].messages), timeout=1.0,
+                       executor=executor)
+        flown = next(r for r in results[ns].messages if r.command_id == command_id)
+        assert flown.status == "flown" and flown.flown_roll == pytest.approx(roll, abs=math.radians(0.05))
+    # Each rig answered and flew only its own commands.
+    for ns in RIGS:
+        own = {p.command_id for p in profiles[ns].messages}
+        assert all(math.isclose(p.requested_roll, 0.2 if ns == "/rig_a" else -0.3) for p in profiles[ns].messages)
+        assert own and own == {r.command_id for r in results[ns].messages}, (own, ns)
+
+    # Services move too.
+    plan = node.create_client(PlanRoll, "/rig_b/plan_roll")
+    reset = node.create_client(Trigger, "/rig_a/sim/reset")
+    assert plan.wait_for_service(timeout_sec=20.0) and reset.wait_for_service(timeout_sec=20.0)
+    request = PlanRoll.Request()
+    request.command.id, request.command.roll_angle = 77, 0.1
+    future = plan.call_async(request)
+    assert spin_until(node, future.done, timeout=20.0, executor=executor)
+    assert future.result().profile.command_id == 77 and future.result().profile.feasible
+    node.destroy_node()
