@@ -42,5 +42,7 @@ float64 predicted_roll_rate
 
 # Both wings' joint angles over the stroke, joints "right_wing_flap" and "left_wing_flap" [rad], down-stroke
 # positive, measured from the start of the stroke; time_from_start [s] from the stroke start. Velocities [rad/s]
-# and accelerations [rad/s^2] are filled too. Empty when there is no profile to fly.
+# and accelerations [rad/s^2] are filled too. Sampled at the planner's trajectory_rate, both ends included, with at
+# most 1001 points: a stroke longer than 1000 / trajectory_rate is sampled at 1000 / stroke_duration Hz instead, so an
+# answer stays under about 90 kB. Empty when there is no profile to fly.
 trajectory_msgs/JointTrajectory trajectory
