@@ -12,7 +12,7 @@ DEPS_STAMP    := $(VENV)/.rollflap-deps
 INSTALL_STAMP := $(BUILD)/.rollflap-installed
 
 # Every DDS participant started from here stays on loopback; each Python process then claims a ROS_DOMAIN_ID of its
-# own (rollflap_ros.isolation), so two runs on one machine never see each other.
+# own (rollflap_ros.harness.isolation), so two runs on one machine never see each other.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PIP_DISABLE_PIP_VERSION_CHECK := 1
 

@@ -1,7 +1,7 @@
 """driver_node against the emulated rig over real DDS: profile latency, stream rate and period jitter at 500 Hz.
 
 Three processes besides this one, each on loopback in this run's own ROS domain (every one calls
-``rollflap_ros.isolation.isolate_ros_environment()`` before ``rclpy.init``; children inherit the domain):
+``rollflap_ros.harness.isolation.isolate_ros_environment()`` before ``rclpy.init``; children inherit the domain):
 
 * the rig emulator (``RigEmulator`` on a pty, in a process of its own, as the real microcontroller would be);
 * ``driver_node`` (the installed executable) streaming to it at ``stream_rate`` 500 Hz, configured and activated
@@ -45,7 +45,7 @@ RATE = 500.0
 
 def _baseline_timer(conn, rate: float, seconds: float) -> None:
     """Child: a plain rclpy timer at ``rate``; sends its callback times (after 1 s of settling)."""
-    from rollflap_ros.isolation import isolate_ros_environment
+    from rollflap_ros.harness.isolation import isolate_ros_environment
 
     isolate_ros_environment()
     import rclpy
@@ -64,10 +64,10 @@ def _baseline_timer(conn, rate: float, seconds: float) -> None:
 
 def _emulator(conn, port: str) -> None:
     """Child: the rig emulator at ``port``; answers "log" with the SETPOINT receive times and values."""
-    from rollflap_ros.isolation import isolate_ros_environment
+    from rollflap_ros.harness.isolation import isolate_ros_environment
 
     isolate_ros_environment()  # no rclpy here; called anyway so that every process of the bench is set up alike
-    from rollflap_ros.hardware.rig_emulator import RigEmulator
+    from rollflap_ros.emulators.rig import RigEmulator
 
     rig = RigEmulator(port=port)
     rig.start()
@@ -99,7 +99,7 @@ def percentiles(values, scale: float = 1e3) -> tuple[float, float, float]:
 
 def run(seconds: float, n_profiles: int) -> tuple[list[tuple], list[float], int, list[float]]:
     """(stream rows, end-to-end latencies [s], profiles published, the driver's per-window latency maxima [s])."""
-    from rollflap_ros.isolation import isolate_ros_environment
+    from rollflap_ros.harness.isolation import isolate_ros_environment
 
     isolate_ros_environment()
     context = multiprocessing.get_context("spawn")

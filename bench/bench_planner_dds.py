@@ -27,8 +27,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from rollflap_ros.isolation import isolate_ros_environment  # noqa: E402
-from rollflap_ros.node_process import NodeProcess, installed_executable  # noqa: E402
+from rollflap_ros.harness.isolation import isolate_ros_environment  # noqa: E402
+from rollflap_ros.harness.node_process import NodeProcess, installed_executable  # noqa: E402
 
 GOAL_P99_MS = 5.0
 WARMUP = 20

@@ -22,8 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rollflap_ros.isolation import isolate_ros_environment  # noqa: E402
-from rollflap_ros.node_process import NodeProcess, installed_executable  # noqa: E402
+from rollflap_ros.harness.isolation import isolate_ros_environment  # noqa: E402
+from rollflap_ros.harness.node_process import NodeProcess, installed_executable  # noqa: E402
 
 PLANNER = "rollflap_ros: planner"
 

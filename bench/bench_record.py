@@ -44,8 +44,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from rollflap_ros.isolation import isolate_ros_environment  # noqa: E402
-from rollflap_ros.node_process import NodeProcess, installed_executable, package_prefix  # noqa: E402
+from rollflap_ros.harness.isolation import isolate_ros_environment  # noqa: E402
+from rollflap_ros.harness.node_process import NodeProcess, installed_executable, package_prefix  # noqa: E402
 
 COMMAND_PERIOD = 0.5  # s: RollCommands at 2/s
 COMMAND_ROLL_DEG = 20.0

@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from rollflap_ros.emulators.maestro import MaestroEmulator
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.hardware.maestro import Op
 from rollflap_ros.hardware.maestro_backend import MaestroBackend
-from rollflap_ros.hardware.maestro_emulator import MaestroEmulator
 
 CALIBRATION = Path(__file__).resolve().parents[1] / "launch_scripts" / "calibration"
 BAUDS = (115_200, 1_000_000)
@@ -79,8 +79,8 @@ def pace_none(period: float):
 
 def make(device: str):
     if device == "rig":
+        from rollflap_ros.emulators.rig import RigEmulator
         from rollflap_ros.hardware.rig_backend import RigBackend
-        from rollflap_ros.hardware.rig_emulator import RigEmulator
         return RigEmulator(telemetry_rate_hz=100), RigBackend(
             calibration=load_calibration(CALIBRATION / "rig.yaml"), telemetry_rate_hz=100)
     return MaestroEmulator(), MaestroBackend(calibration=load_calibration(CALIBRATION / "maestro.yaml"))

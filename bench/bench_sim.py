@@ -7,8 +7,7 @@ a. Fast mode, a 0.1 s stroke at 1 kHz physics (100 ticks per stroke). In process
    and with its scalar one, and the per-call costs that make up a tick. End to end: ``sim_node`` with
    ``time_mode:=fast`` as a child process, N DownstrokeProfiles published at once, timed until N /stroke_result.
    Goal >= 1000x real time = 10,000 strokes/s. Also ``sim_node`` fast mode with no stroke to fly: how fast its /clock
-   runs ahead of the wall clock (sim seconds per wall second, read from /clock over DDS; formerly an assertion in
-   tests/test_sim_node.py, but a rate is a benchmark's figure, not a test's).
+   runs ahead of the wall clock (sim seconds per wall second, read from /clock over DDS).
 b. Real time at 500 Hz and 1 kHz physics: ``sim_node`` as a child process, its physics timer's callback-to-callback
    wall periods measured inside the node and read from /diagnostics (the node's last 10 s window), next to a plain
    rclpy timer at the same rate in a process of its own, run one after the other in this run. /roll_state arrival
@@ -33,8 +32,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rollflap_ros.isolation import isolate_ros_environment  # noqa: E402
-from rollflap_ros.node_process import NodeProcess, installed_executable  # noqa: E402
+from rollflap_ros.harness.isolation import isolate_ros_environment  # noqa: E402
+from rollflap_ros.harness.node_process import NodeProcess, installed_executable  # noqa: E402
 
 STROKE_DURATION = 0.1
 PHYSICS_RATE = 1000.0
@@ -44,28 +43,11 @@ REPEATS = 3
 
 # ----------------------------------------------------------------------------------------------- a. in process
 
-def _numpy_rig_class():
-    """RigSimulator with the numpy right-hand side it had before the scalar path (dynamics.py's functions): the
-    baseline. The RK4 step itself is the current one, which calls ``_derivs``."""
-    from rollflap_ros.model.dynamics import momentum_rate, roll_rate_from_momentum
-    from rollflap_ros.model.rig import RigSimulator
-
-    class NumpyRigSimulator(RigSimulator):
-        def _derivs(self, momentum, rate_r, rate_l):
-            roll_rate = float(roll_rate_from_momentum(momentum=momentum, i_star=self._params.i_star,
-                                                      wing_rate_right=rate_r, wing_rate_left=rate_l))
-            accel = float(momentum_rate(c_star=self._params.c_star, u=self._u, roll_rate=roll_rate,
-                                        wing_rate_right=rate_r, wing_rate_left=rate_l))
-            return roll_rate, accel
-
-    return NumpyRigSimulator
-
-
 def _strokes(n: int, seed: int = 1):
     """``n`` zero-momentum strokes of random reachable rolls from the planner, and the planner's plans."""
+    from rollflap_ros.domain.stroke import Stroke
     from rollflap_ros.model.inverse import RollPlanner
     from rollflap_ros.model.params import ModelParams
-    from rollflap_ros.model.stroke import Stroke
 
     planner = RollPlanner(params=ModelParams(c_star=1.0), profile="triangular", reference_duration=STROKE_DURATION)
     low, high = planner.reachable_range(stroke_duration=STROKE_DURATION)
@@ -89,11 +71,14 @@ def _per_call_us(fn, n: int) -> float:
 
 def bench_inprocess(n_strokes: int) -> list[tuple[str, float, float, str]]:
     """Rows (what, strokes/s, µs per 1 kHz tick or per call, note)."""
+    from rollflap_ros.domain.outcome import StrokeTicket
+    from rollflap_ros.harness.baselines import NumpyRigSimulator
     from rollflap_ros.model.dynamics import final_state, simulate
-    from rollflap_ros.model.flight import RigFlight, StrokeTicket, WingLimits
     from rollflap_ros.model.params import ModelParams
-    from rollflap_ros.model.rig import RigSimulator
-    from rollflap_ros.model.servo import IdealServo
+    from rollflap_ros.domain.limits import WING_RANGE, JointLimits
+    from rollflap_ros.sim.flight import RigFlight
+    from rollflap_ros.sim.rig import RigSimulator
+    from rollflap_ros.sim.servo import IdealServo
 
     params = ModelParams(c_star=1.0)
     strokes, plans = _strokes(n_strokes)
@@ -108,8 +93,8 @@ def bench_inprocess(n_strokes: int) -> list[tuple[str, float, float, str]]:
     rate_ref = n_ref / (time.perf_counter() - t0)
     rows.append(("reference: dynamics.simulate (DOP853) per stroke", rate_ref, math.nan, f"{n_ref} strokes"))
 
-    limits = WingLimits(low=math.radians(-10.0), high=math.radians(170.0))
-    variants = (("numpy rig step (before)", _numpy_rig_class()), ("scalar rig step (now)", RigSimulator))
+    limits = JointLimits(low=WING_RANGE[0], high=WING_RANGE[1])
+    variants = (("numpy rig step (before)", NumpyRigSimulator), ("scalar rig step (now)", RigSimulator))
     flown, best, ticks = {}, {label: math.inf for label, _ in variants}, 0
     for _ in range(REPEATS):  # interleaved, best of REPEATS: the machine is shared
         for label, rig_cls in variants:
@@ -136,7 +121,7 @@ def bench_inprocess(n_strokes: int) -> list[tuple[str, float, float, str]]:
     # What a tick is made of.
     stroke = strokes[0]
     step = dict(dt=1e-3, wing_right=0.4, wing_left=0.9, wing_rate_right=12.0, wing_rate_left=25.0)
-    for label, rig_cls in (("numpy (before)", _numpy_rig_class()), ("scalar (now)", RigSimulator)):
+    for label, rig_cls in (("numpy (before)", NumpyRigSimulator), ("scalar (now)", RigSimulator)):
         rig = rig_cls(params=params, stroke_duration=STROKE_DURATION)
         rows.append((f"  RigSimulator.step alone, {label}", math.nan, _per_call_us(lambda: rig.step(**step), 10000),
                      "µs per call"))
@@ -175,20 +160,20 @@ def baseline_timer_main(rate: float, seconds: float) -> int:
     """Child: a plain rclpy timer at ``rate`` in its own process; its periods after 1 s of settling, as JSON."""
     import rclpy
 
-    from rollflap_ros.sim_node import PeriodStats
+    from rollflap_ros.domain.periods import PeriodStats
 
     class Done(Exception):
         pass
 
     rclpy.init()
     node = rclpy.create_node("baseline_timer")
-    stats = PeriodStats(rate=rate, window=seconds)
+    stats = PeriodStats.over(rate=rate, window=seconds)
     start = time.perf_counter()
 
     def on_timer():
         now = time.perf_counter()
         if now - start >= 1.0:
-            stats.tick()
+            stats.tick(now)
         if now - start >= 1.0 + seconds:
             raise Done
 

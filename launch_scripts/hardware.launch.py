@@ -9,10 +9,9 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess, IncludeLaunchDescription
-from launch.conditions import IfCondition
+from launch.actions import DeclareLaunchArgument, IncludeLaunchDescription
 from launch.launch_description_sources import PythonLaunchDescriptionSource
-from launch.substitutions import FindExecutable, LaunchConfiguration
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 
@@ -27,15 +26,8 @@ def generate_launch_description():
         DeclareLaunchArgument("calibration_file", description="per-servo calibration YAML of your prototype"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "rollflap.yaml")),
         DeclareLaunchArgument("namespace", default_value="", description="ROS namespace of this rig, e.g. /rig_a"),
-        DeclareLaunchArgument("record", default_value="false", choices=["true", "false"],
-                              description="record the rig's topics and its nodes' parameters (rollflap record)"),
-        DeclareLaunchArgument("record_file", default_value="rollflap_run.mcap",
-                              description="MCAP file to record to (relative to where ros2 launch runs; must not exist)"),
-        # ros2 launch sends SIGINT on Ctrl-C and SIGTERM sigterm_timeout later; the recorder writes out in < 3 s.
-        ExecuteProcess(cmd=[FindExecutable(name="rollflap"), "record", "--out", LaunchConfiguration("record_file"),
-                            "--namespace", namespace],
-                       condition=IfCondition(LaunchConfiguration("record")), name="rollflap_record", output="screen",
-                       sigterm_timeout="10"),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "record.launch.py")),
+                                 launch_arguments={"namespace": namespace}.items()),
         Node(package="rollflap_ros", executable="planner_node", name="planner", namespace=namespace,
              parameters=[params], output="screen"),
         IncludeLaunchDescription(

@@ -9,8 +9,9 @@ import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, ExecuteProcess, IncludeLaunchDescription, TimerAction
+from launch.actions import DeclareLaunchArgument, ExecuteProcess, IncludeLaunchDescription, RegisterEventHandler
 from launch.conditions import IfCondition, UnlessCondition
+from launch.event_handlers import OnProcessIO
 from launch.launch_description_sources import PythonLaunchDescriptionSource
 from launch.substitutions import EqualsSubstitution, FindExecutable, LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
@@ -43,6 +44,14 @@ def generate_launch_description():
             # takes no nested lists).
             "calibration_file": [PathJoinSubstitution([share, "calibration", backend]), ".yaml"],
         }.items())
+    started = []
+
+    def when_serving(event):
+        if not started and b"serving on" in event.text:
+            started.append(driver)
+            return [driver]
+        return None
+
     return LaunchDescription([
         DeclareLaunchArgument("backend", default_value="rig", choices=["rig", "maestro", "dynamixel"],
                               description="rig | maestro | dynamixel"),
@@ -50,22 +59,16 @@ def generate_launch_description():
                               description="path of the emulator's pty symlink"),
         DeclareLaunchArgument("params_file", default_value=os.path.join(share, "rollflap.yaml")),
         DeclareLaunchArgument("namespace", default_value="", description="ROS namespace of this rig, e.g. /rig_a"),
-        DeclareLaunchArgument("record", default_value="false", choices=["true", "false"],
-                              description="record the rig's topics and its nodes' parameters (rollflap record)"),
-        DeclareLaunchArgument("record_file", default_value="rollflap_run.mcap",
-                              description="MCAP file to record to (relative to where ros2 launch runs; must not exist)"),
-        # ros2 launch sends SIGINT on Ctrl-C and SIGTERM sigterm_timeout later; the recorder writes out in < 3 s.
-        ExecuteProcess(cmd=[FindExecutable(name="rollflap"), "record", "--out", LaunchConfiguration("record_file"),
-                            "--namespace", namespace],
-                       condition=IfCondition(LaunchConfiguration("record")), name="rollflap_record", output="screen",
-                       sigterm_timeout="10"),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "record.launch.py")),
+                                 launch_arguments={"namespace": namespace}.items()),
         *(DeclareLaunchArgument(name, default_value=default,
                                 description=f"model parameter {name} of the planner and the emulated rig")
           for name, default in MODEL_ARGUMENTS.items()),
         *emulators,
         Node(package="rollflap_ros", executable="planner_node", name="planner", namespace=namespace,
              parameters=[params, model], output="screen"),
-        TimerAction(period=1.0, actions=[driver]),  # the emulator's pty exists by then
+        # The driver starts once the emulator says its pty is there (however long a loaded machine takes).
+        *(RegisterEventHandler(OnProcessIO(target_action=emulator, on_stdout=when_serving)) for emulator in emulators),
         IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "rig_description.launch.py")),
                                  launch_arguments={"namespace": namespace}.items()),
     ])

@@ -34,8 +34,8 @@
     servo_max_speed: 60.0        # [rad/s]
     servo_max_accel: 100000.0    # [rad/s^2]
     servo_dead_time: 0.0         # [s]
-    wing_min: -0.17453292519943295   # -10 deg [rad]
-    wing_max: 2.9670597283903604     # 170 deg [rad]
+    wing_min: -0.17453292519943295   # [rad] -10 deg; wing_min/wing_max: the rig's joint range, as in the URDF and
+    wing_max: 2.9                    # [rad] 166 deg;  calibration/rig.yaml (rollflap_ros.domain.limits.WING_RANGE)
     roll_noise_stddev: 0.0   # [rad]
     roll_bias: 0.0           # [rad]
     noise_seed: 0

@@ -27,7 +27,7 @@
     <parent link="body"/><child link="right_wing"/>
     <origin xyz="0 -0.02 0.02" rpy="-1.3962634 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.1745" upper="2.967" effort="1.0" velocity="60.0"/>
+    <limit lower="-0.17453292519943295" upper="2.9" effort="1.0" velocity="60.0"/>
   </joint>
 
   <link name="left_wing">
@@ -37,6 +37,6 @@
     <parent link="body"/><child link="left_wing"/>
     <origin xyz="0 0.02 0.02" rpy="1.3962634 0 0"/>
     <axis xyz="-1 0 0"/>
-    <limit lower="-0.1745" upper="2.967" effort="1.0" velocity="60.0"/>
+    <limit lower="-0.17453292519943295" upper="2.9" effort="1.0" velocity="60.0"/>
   </joint>
 </robot>

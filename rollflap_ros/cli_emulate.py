@@ -9,9 +9,9 @@ from typing import Any
 __all__ = ["add_parser", "run"]
 
 _MODULES = {
-    "rig": "rollflap_ros.hardware.rig_emulator",
-    "maestro": "rollflap_ros.hardware.maestro_emulator",
-    "dynamixel": "rollflap_ros.hardware.dynamixel_emulator",
+    "rig": "rollflap_ros.emulators.rig",
+    "maestro": "rollflap_ros.emulators.maestro",
+    "dynamixel": "rollflap_ros.emulators.dynamixel",
 }
 
 

@@ -11,15 +11,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
 from rollflap_ros.model.identify import IdentificationResult, RigRecording, identify
+from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import ModelParams, PhysicalParams
-from rollflap_ros.model.stroke import STROKE_DURATION_RANGE
+from rollflap_ros.recording import mcap_files, read_messages
 
 __all__ = ["add_parser", "read_recordings", "run_identify", "run_params", "solve_physical", "write_params"]
 
@@ -82,40 +82,12 @@ def add_parser(subparsers: Any) -> None:
 
 # ----------------------------------------------------------------------------------------------------- reading
 
-@dataclass(frozen=True)
-class RecordedMessage:
-    """One decoded message, with the fields of ``rollflap_ros.recording.RecordedMessage``."""
-
-    topic: str
-    log_time_ns: int
-    publish_time_ns: int
-    msg: Any
-
-
 def _mcap_files(paths: Iterable[str]) -> list[Path]:
     """Files as given, directories as their ``*.mcap`` (sorted); ValueError for a missing path."""
     try:
-        from rollflap_ros.recording import mcap_files
-    except ImportError:  # pragma: no cover - the recorder module is optional here
-        mcap_files = None
-    if mcap_files is not None:
-        try:
-            return mcap_files(list(paths))
-        except FileNotFoundError as error:
-            raise ValueError(str(error)) from error
-    files: list[Path] = []
-    for text in paths:
-        path = Path(text)
-        if path.is_dir():
-            found = sorted(path.glob("*.mcap"))
-            if not found:
-                raise ValueError(f"no *.mcap file in {path}")
-            files += found
-        elif path.is_file():
-            files.append(path)
-        else:
-            raise ValueError(f"no such recording: {path}")
-    return files
+        return mcap_files(list(paths))
+    except FileNotFoundError as error:
+        raise ValueError(str(error)) from error
 
 
 def _topics(path: Path) -> dict[str, str] | None:
@@ -134,23 +106,9 @@ def _topics(path: Path) -> dict[str, str] | None:
 
 
 def _read_messages(path: Path, topics: Sequence[str] | None) -> Iterator[Any]:
-    """Messages of ``topics`` (all if None) in one file, in log-time order, decoded from the file's own schemas.
-
-    ``rollflap_ros.recording.read_messages`` (which also reads a file whose recorder was killed); mcap-ros2-support's
-    reader where that module is absent. One file at a time: two runs that both start at t = 0 must not interleave.
-    """
-    try:
-        from rollflap_ros.recording import read_messages
-    except ImportError:  # pragma: no cover - the recorder module is optional here
-        read_messages = None
-    if read_messages is not None:
-        yield from read_messages(path, topics=None if topics is None else list(topics))
-        return
-    from mcap_ros2.reader import read_ros2_messages
-
-    for m in read_ros2_messages(str(path), topics=None if topics is None else list(topics)):
-        yield RecordedMessage(topic=m.channel.topic, log_time_ns=m.log_time_ns, publish_time_ns=m.publish_time_ns,
-                              msg=m.ros_msg)
+    """Messages of ``topics`` (all if None) in one file, in log-time order, decoded from the file's own schemas (a file
+    whose recorder was killed included). One file at a time: two runs that both start at t = 0 must not interleave."""
+    yield from read_messages(path, topics=None if topics is None else list(topics))
 
 
 def _match_topic(available: dict[str, str], topic: str, path: Path) -> str | None:

@@ -13,8 +13,8 @@ import sys
 import time
 from pathlib import Path
 
-from rollflap_ros.isolation import isolate_ros_environment
-from rollflap_ros.node_process import NodeProcess, installed_executable
+from rollflap_ros.harness.isolation import isolate_ros_environment
+from rollflap_ros.harness.node_process import NodeProcess, installed_executable
 
 TOLERANCE_DEG = 0.05
 SCRIPT_DEG = (10.0, -20.0, 30.0, -40.0, 50.0, 89.0, math.nan)

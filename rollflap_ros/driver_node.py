@@ -27,6 +27,7 @@ from typing import Callable
 import serial
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.lifecycle import Node as LifecycleNode
 from rclpy.lifecycle import State, TransitionCallbackReturn
@@ -34,18 +35,20 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome
+from rollflap_ros.hardware import dynamixel
 from rollflap_ros.hardware.backend import DeviceError, ServoBackend, Telemetry
 from rollflap_ros.hardware.calibration import BACKENDS, load_calibration
-from rollflap_ros.hardware.dynamixel_backend import DynamixelBackend
+from rollflap_ros.hardware.dynamixel_backend import DynamixelBackend, bus_watchdog_for
 from rollflap_ros.hardware.maestro_backend import MaestroBackend
 from rollflap_ros.hardware.rig_backend import RigBackend
 from rollflap_ros.hardware.serial_link import LinkState, check_port
-from rollflap_ros.hardware.stroke_player import StrokePlayer
 from rollflap_ros.hardware.streamer import SetpointStreamer
-from rollflap_ros.messages import RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, refused_msg, result_msg, ticket_from_msg
-from rollflap_ros.model.flight import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome
-from rollflap_ros.node_main import EXIT_GRACE, spin_node
+from rollflap_ros.hardware.stroke_player import StrokePlayer
+from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
+                                   ticket_from_msg)
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
+from rollflap_ros.node_main import EXIT_GRACE, spin_node
 from rollflap_ros.ros_params import ParamSpec, check_choices
 
 DRIVER_PARAMS = (
@@ -66,8 +69,6 @@ DRIVER_PARAMS = (
     ParamSpec("result_delay", 0.03, "after a stroke, wait this long for telemetry before reporting the result",
               "s", 0.0, 1.0),
 )
-# Baud rates a Dynamixel X-series servo can be set to (its Baud Rate register); any other rate cannot reach it.
-DYNAMIXEL_BAUDS = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
 BACKEND_CLASSES: dict[str, type[ServoBackend]] = {"maestro": MaestroBackend, "dynamixel": DynamixelBackend,
                                                   "rig": RigBackend}
 # Longest parking after SIGINT/SIGTERM [s]: the wings park at preposition_speed, faster if that would not reach the
@@ -75,12 +76,6 @@ BACKEND_CLASSES: dict[str, type[ServoBackend]] = {"maestro": MaestroBackend, "dy
 EXIT_PARK_TIME = 0.6 * EXIT_GRACE
 # Longest blocking park in cleanup or shutdown when the timer's parking has not finished yet [s].
 CLOSE_PARK_TIMEOUT = 3.0
-
-
-def bus_watchdog_for(*, stream_rate: float) -> float:
-    """The Dynamixel Bus Watchdog the driver sets [s] for a stream rate [Hz]: 0.5 s, or 4 stream periods if longer
-    (the driver sends a packet every period, or every 50 ms keep-alive when idle), at most 2.54 s (127 x 20 ms)."""
-    return min(2.54, max(0.5, 4.0 / stream_rate))
 
 
 def backend_from(values: dict) -> ServoBackend:
@@ -91,8 +86,8 @@ def backend_from(values: dict) -> ServoBackend:
     if not values["port"]:
         raise ValueError("port is empty: set it to the device's serial port")
     check_port(values["port"])
-    if values["backend"] == "dynamixel" and values["baud"] not in DYNAMIXEL_BAUDS:
-        raise ValueError(f"baud {values['baud']} is not a Dynamixel X-series rate {DYNAMIXEL_BAUDS}")
+    if values["backend"] == "dynamixel":
+        dynamixel.check_baud(values["baud"])
     if not values["calibration_file"]:
         raise ValueError("calibration_file is empty: every backend needs the servos' calibration")
     calibration = load_calibration(values["calibration_file"])
@@ -304,12 +299,19 @@ class DriverNode(LifecycleNode):
         except Exception as error:  # noqa: BLE001 - never a crash: report, keep the timer alive
             self.get_logger().error(f"stream tick failed: {error!r}", throttle_duration_sec=1.0)
             return
-        if report.telemetry is not None and self._streamer.active:
-            self._publish_telemetry(report.telemetry)
+        if self._streamer.active:
+            self._publish_telemetry(report.frames, now=time.monotonic())
         self._publish_results(report.results)
 
-    def _publish_telemetry(self, telemetry: Telemetry) -> None:
-        stamp = self.get_clock().now().to_msg()
+    def _publish_telemetry(self, frames: tuple[Telemetry, ...], *, now: float) -> None:
+        """One RollState and JointState per telemetry frame, stamped with the time the frame describes (``now`` and
+        the frames' times are host monotonic, s)."""
+        clock_now = self.get_clock().now()
+        for telemetry in frames:
+            age = min(max(now - telemetry.sampled, 0.0), 1.0)  # a device clock estimate is never in the future
+            self._publish_state(telemetry, stamp=(clock_now - Duration(nanoseconds=round(age * 1e9))).to_msg())
+
+    def _publish_state(self, telemetry: Telemetry, *, stamp) -> None:
         roll = telemetry.roll if telemetry.roll is not None else math.nan
         rate = telemetry.roll_rate if telemetry.roll_rate is not None else math.nan
         state = RollState(roll=roll, roll_rate=rate, wing_right=telemetry.right, wing_left=telemetry.left,
@@ -339,12 +341,7 @@ class DriverNode(LifecycleNode):
 
     def _send_result(self, msg) -> None:
         """Publish one StrokeResult, stamped now (the only place that does)."""
-        msg.header.stamp = self.get_clock().now().to_msg()
-        try:
-            self._results.publish(msg)
-        except Exception as error:  # noqa: BLE001 - a KEEP_ALL reader that takes nothing: the write timed out
-            self.get_logger().warning(f"result of command {msg.command_id} not published: {error}",
-                                      throttle_duration_sec=5.0)
+        publish_result(self._results, msg, stamp=self.get_clock().now().to_msg(), logger=self.get_logger())
 
     def _profile_publishers(self) -> int:
         count = getattr(self._profile_subscription, "get_publisher_count", None)  # rclpy >= Jazzy

@@ -8,8 +8,8 @@ from builtin_interfaces.msg import Duration
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectoryPoint
 
-from rollflap_ros.model.flight import REFUSED, StrokeOutcome, StrokeTicket
-from rollflap_ros.model.stroke import Stroke
+from rollflap_ros.domain.outcome import REFUSED, StrokeOutcome, StrokeTicket
+from rollflap_ros.domain.stroke import Stroke
 from rollflap_ros.msg import DownstrokeProfile, StrokeResult
 
 WING_JOINTS = ("right_wing_flap", "left_wing_flap")
@@ -107,6 +107,19 @@ def refused_msg(profile: DownstrokeProfile, *, reason: str, servo_model: str) ->
                         requested_roll=profile.requested_roll, predicted_roll=profile.predicted_roll,
                         flown_roll=math.nan, roll_error=math.nan, final_roll_rate=math.nan,
                         max_wing_tracking_error=math.nan, servo_model=servo_model)
+
+
+def publish_result(publisher, msg: StrokeResult, *, stamp, logger) -> None:
+    """Publish one StrokeResult with its header stamped ``stamp`` (a builtin_interfaces Time).
+
+    A KEEP_ALL reader that takes nothing makes the write time out: that is logged (at most every 5 s) through
+    ``logger``, never raised, so no reader stops a rig.
+    """
+    msg.header.stamp = stamp
+    try:
+        publisher.publish(msg)
+    except Exception as error:  # noqa: BLE001 - a KEEP_ALL reader that takes nothing: the write timed out
+        logger.warning(f"result of command {msg.command_id} not published: {error}", throttle_duration_sec=5.0)
 
 
 # The planner's names for it: /roll_command read, /downstroke_profile written, /plan_roll served.

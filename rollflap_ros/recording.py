@@ -694,6 +694,11 @@ class Recorder:
         """Names of the nodes whose parameters are in the file (or queued for it)."""
         return [name for name, state in self._params.items() if state["state"] == "done"]
 
+    def parameters(self) -> dict[str, dict[str, str]]:
+        """The parameters stored so far, by node name: ``{node: {name: value_text}}`` (:func:`parameter_text`)."""
+        return {name: dict(state["values"]) for name, state in list(self._params.items())
+                if state["state"] == "done"}
+
     def stop(self, *, reason: str = "stopped") -> RecordingSummary:
         """Stop receiving, write everything received, close the file; return what it holds.
 
@@ -852,6 +857,7 @@ class Recorder:
         values = {key: parameter_text(parameter_value_to_python(value))
                   for key, value in zip(entry["names"], result.values)}
         self._queue.put(("metadata", PARAMETERS_PREFIX + name, values))
+        entry["values"] = values
         entry["state"] = "done"
         self._release_clients(entry)
         self._log(f"stored the parameters of {entry['full']} ({len(values)})")

@@ -13,7 +13,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
-from rollflap_ros.model.stroke import STROKE_DURATION_RANGE
+from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ Every profile that carries a stroke gets exactly one StrokeResult, whose ``statu
 
 An infeasible profile whose sweeps are NaN (the planner's answer to a request it could not plan) carries no stroke:
 it gets no StrokeResult and is counted in /diagnostics (``profiles_without_stroke``). No message stops the node.
-The physics is :class:`rollflap_ros.model.flight.RigFlight`; this module only wires it to ROS.
+The physics is :class:`rollflap_ros.sim.flight.RigFlight`; this module only wires it to ROS.
 """
 from __future__ import annotations
 
@@ -30,7 +30,6 @@ import sys
 import time
 from collections import Counter
 
-import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -41,15 +40,18 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from rollflap_ros.messages import RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, refused_msg, result_msg, ticket_from_msg
-from rollflap_ros.model.flight import (FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, RigFlight, RollSensor,
-                                       StrokeOutcome, WingLimits)
+from rollflap_ros.domain.limits import WING_RANGE, JointLimits
+from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, StrokeOutcome
+from rollflap_ros.domain.periods import PeriodStats
+from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
+                                   ticket_from_msg)
 from rollflap_ros.model.params import ModelParams
-from rollflap_ros.model.rig import RigSimulator
-from rollflap_ros.model.servo import IdealServo, LagServo
-from rollflap_ros.node_main import spin_node
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
+from rollflap_ros.node_main import spin_node
 from rollflap_ros.ros_params import MODEL_PARAMS, ParamSpec, check_choices, declare, merged
+from rollflap_ros.sim.flight import RigFlight, RollSensor
+from rollflap_ros.sim.rig import RigSimulator
+from rollflap_ros.sim.servo import IdealServo, LagServo
 
 SIM_PARAMS = MODEL_PARAMS + (
     ParamSpec("physics_rate", 1000.0, "rate of the physics steps (start-up only)", "Hz", 50.0, 100000.0,
@@ -65,9 +67,10 @@ SIM_PARAMS = MODEL_PARAMS + (
     ParamSpec("servo_max_speed", 60.0, "servo speed limit (servo_model lag)", "rad/s", 0.1, 1e4),
     ParamSpec("servo_max_accel", 1e5, "servo acceleration limit (servo_model lag)", "rad/s^2", 1.0, 1e8),
     ParamSpec("servo_dead_time", 0.0, "servo dead time (servo_model lag)", "s", 0.0, 0.5),
-    ParamSpec("wing_min", math.radians(-10.0), "lowest wing joint angle; setpoints below are clamped", "rad",
+    # Default: the rig's joint range, the one the URDF and the rig's calibration carry (rollflap_ros.domain.limits).
+    ParamSpec("wing_min", WING_RANGE[0], "lowest wing joint angle; setpoints below are clamped", "rad",
               -math.pi, 0.0),
-    ParamSpec("wing_max", math.radians(170.0), "highest wing joint angle; setpoints above are clamped", "rad",
+    ParamSpec("wing_max", WING_RANGE[1], "highest wing joint angle; setpoints above are clamped", "rad",
               0.0, math.pi),
     ParamSpec("roll_noise_stddev", 0.0, "white noise on the published roll", "rad", 0.0, 1.0),
     ParamSpec("roll_bias", 0.0, "constant bias on the published roll", "rad", -1.0, 1.0),
@@ -90,32 +93,6 @@ FAST_SLICE = 0.005
 TIMER_STATS_WINDOW = 10.0
 
 
-class PeriodStats:
-    """Wall-clock periods between calls of :meth:`tick`, kept in a ring buffer over the last ``window`` seconds."""
-
-    def __init__(self, *, rate: float, window: float = TIMER_STATS_WINDOW) -> None:
-        self._periods = np.zeros(max(16, min(int(math.ceil(rate * window)) + 1, 1_000_000)))
-        self._count = 0
-        self._last: float | None = None
-
-    def tick(self) -> None:
-        now = time.perf_counter()
-        if self._last is not None:
-            self._periods[self._count % self._periods.size] = now - self._last
-            self._count += 1
-        self._last = now
-
-    def summary(self) -> dict[str, float]:
-        """Rate [Hz] and period p50/p99/max [ms] over the window; NaN before two ticks."""
-        periods = self._periods[: min(self._count, self._periods.size)]
-        if periods.size == 0:
-            return {"rate": math.nan, "p50": math.nan, "p99": math.nan, "max": math.nan, "n": 0, "span": 0.0}
-        p50, p99 = np.percentile(periods, [50.0, 99.0])
-        span = float(periods.sum())
-        return {"rate": periods.size / span, "p50": p50 * 1e3, "p99": p99 * 1e3, "max": float(periods.max()) * 1e3,
-                "n": int(periods.size), "span": span}
-
-
 def check_values(*, values: dict) -> None:
     """Raise ValueError (with the reason) if the sim's parameter ``values`` (by name) do not make a rig."""
     problem = check_choices(SIM_PARAMS, values)
@@ -134,7 +111,7 @@ def flight_parts(*, values: dict) -> dict:
     -------
     dict
         ``rig`` (RigSimulator), ``servo_right``, ``servo_left`` (IdealServo or LagServo) and ``limits``
-        (WingLimits [rad]): the keyword arguments of :class:`RigFlight` and :meth:`RigFlight.reconfigure`.
+        (JointLimits [rad], both wings): the keyword arguments of :class:`RigFlight` and :meth:`RigFlight.reconfigure`.
     """
     def servo():
         if values["servo_model"] == "ideal":
@@ -145,7 +122,7 @@ def flight_parts(*, values: dict) -> dict:
     rig = RigSimulator(params=ModelParams(c_star=values["c_star"], i_star=values["i_star"], u_star=values["u_star"]),
                        stroke_duration=values["stroke_duration"])
     return {"rig": rig, "servo_right": servo(), "servo_left": servo(),
-            "limits": WingLimits(low=values["wing_min"], high=values["wing_max"])}
+            "limits": JointLimits(low=values["wing_min"], high=values["wing_max"])}
 
 
 def sensor_from(*, values: dict) -> RollSensor:
@@ -181,10 +158,11 @@ class SimNode(Node):
         self._ticks = 0
         self._results_by_status: Counter[str] = Counter()
         self._profiles_without_stroke = 0
+        self._malformed_wing_commands = 0  # without a position for each wing joint; counted as setpoints_rejected
         self._fast = self._values["time_mode"] == "fast"
         self._dt = 1.0 / self._values["physics_rate"]
         self._publish_every = publish_stride(values=self._values)
-        self._timer_stats = PeriodStats(rate=self._values["physics_rate"])
+        self._timer_stats = PeriodStats.over(rate=self._values["physics_rate"], window=TIMER_STATS_WINDOW)
 
         self._roll_state = self.create_publisher(RollState, "roll_state", qos_profile_sensor_data)
         self._joint_states = self.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
@@ -232,14 +210,14 @@ class SimNode(Node):
         try:
             positions = dict(zip(msg.name, msg.position))
             if not all(name in positions for name in WING_JOINTS):
-                self._flight.counters.rejected += 1
+                self._malformed_wing_commands += 1
                 self.get_logger().warning(f"wing_commands needs positions for {WING_JOINTS}, got "
                                           f"{_brief(repr(list(msg.name[:10])))} ({len(msg.name)} names, "
                                           f"{len(msg.position)} positions)", throttle_duration_sec=1.0)
                 return
             self._flight.stream(right=float(positions[WING_JOINTS[0]]), left=float(positions[WING_JOINTS[1]]))
         except Exception as error:  # noqa: BLE001 - no message may stop the node
-            self._flight.counters.rejected += 1
+            self._malformed_wing_commands += 1
             self.get_logger().warning(f"wing_commands setpoint rejected: {_brief(repr(error))}",
                                       throttle_duration_sec=1.0)
 
@@ -303,11 +281,11 @@ class SimNode(Node):
             self._publish_outcome(outcome)
 
     def _on_timer(self) -> None:
-        self._timer_stats.tick()
+        self._timer_stats.tick(time.perf_counter())
         self._step()
 
     def _on_fast_timer(self) -> None:
-        self._timer_stats.tick()
+        self._timer_stats.tick(time.perf_counter())
         deadline = time.monotonic() + FAST_SLICE
         while time.monotonic() < deadline:
             self._step()
@@ -337,27 +315,26 @@ class SimNode(Node):
     def _publish_result(self, msg: StrokeResult) -> None:
         """Publish one StrokeResult (the only place that does) and count it by its status."""
         self._results_by_status[msg.status] += 1
-        msg.header.stamp = self._stamp()
-        try:
-            self._results.publish(msg)
-        except Exception as error:  # noqa: BLE001 - a KEEP_ALL reader that takes nothing: the write timed out
-            self.get_logger().warning(f"result of command {msg.command_id} not published: {error}",
-                                      throttle_duration_sec=5.0)
+        publish_result(self._results, msg, stamp=self._stamp(), logger=self.get_logger())
 
     def _publish_diagnostics(self) -> None:
-        counters = self._flight.counters
+        limiter = self._flight.limiter
+        # Setpoint pairs, as the driver counts them: rejected (a NaN/inf angle, or a wing_commands message without a
+        # position for each wing) and clamped (an angle outside [wing_min, wing_max]).
+        rejected = limiter.nonfinite_count + self._malformed_wing_commands
+        clamped = limiter.angle_clamp_count
         by_status = self._results_by_status
         timer = self._timer_stats.summary()
         problems = []  # what the senders got wrong: the level is WARN from the first one on
-        if counters.rejected or counters.clamped:
-            problems.append(f"bad setpoints seen ({counters.rejected} rejected, {counters.clamped} clamped)")
+        if rejected or clamped:
+            problems.append(f"bad setpoints seen ({rejected} rejected, {clamped} clamped)")
         if by_status[REFUSED]:
             problems.append(f"{by_status[REFUSED]} profiles refused")
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if problems else DiagnosticStatus.OK, name="rollflap_ros: sim",
             hardware_id="sim", message="; ".join(problems) if problems else "ok",
             values=[KeyValue(key=k, value=str(v)) for k, v in (
-                ("setpoints_rejected", counters.rejected), ("setpoints_clamped", counters.clamped),
+                ("setpoints_rejected", rejected), ("setpoints_clamped", clamped),
                 *((key, by_status[result]) for result, key in STATUS_COUNTERS.items()),
                 ("profiles_without_stroke", self._profiles_without_stroke),
                 ("strokes_queued", self._flight.queued), ("max_queued_strokes", self._values["max_queued_strokes"]),

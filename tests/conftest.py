@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from rollflap_ros.isolation import isolate_ros_environment
+from rollflap_ros.harness.isolation import isolate_ros_environment
 from support import REPO, NodeProcess
 
 DOMAIN_ID = isolate_ros_environment()

@@ -4,7 +4,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from rollflap_ros.node_process import NodeProcess, installed_executable  # noqa: F401 - re-exported
+from rollflap_ros.harness.node_process import NodeProcess, installed_executable  # noqa: F401 - re-exported
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -35,3 +35,47 @@ class Collector:
 
     def __len__(self) -> int:
         return len(self.messages)
+
+
+def planner_client(ros_context, planner, *, namespace: str = ""):
+    """A test client (node, executor, profile collector, command publisher, plan_roll client, ``call``) for the running
+    planner process ``planner`` whose topics and service sit under ``namespace``."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from rollflap_ros.msg import DownstrokeProfile, RollCommand
+    from rollflap_ros.srv import PlanRoll
+
+    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)  # deep enough for a test's burst
+    node = rclpy.create_node("planner_test_client", context=ros_context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    profiles = Collector()
+    node.create_subscription(DownstrokeProfile, f"{namespace}/downstroke_profile", profiles, qos)
+    commands = node.create_publisher(RollCommand, f"{namespace}/roll_command", qos)
+    plan = node.create_client(PlanRoll, f"{namespace}/plan_roll")
+    assert plan.wait_for_service(timeout_sec=20.0), planner.output()
+    assert spin_until(node, lambda: commands.get_subscription_count() > 0, timeout=10.0, executor=executor)
+
+    class Client:
+        pass
+
+    c = Client()
+    c.node, c.executor, c.profiles, c.commands, c.plan, c.process = node, executor, profiles, commands, plan, planner
+
+    def call(service_client, request):
+        future = service_client.call_async(request)
+        executor.spin_until_future_complete(future, timeout_sec=10.0)
+        assert future.done(), planner.output()
+        return future.result()
+
+    c.call = call
+    return c
+
+
+def answers_for(client, ids, timeout: float = 10.0) -> dict:
+    """Spin a :func:`planner_client` until the planner answered every id in ``ids``; its answers by command id."""
+    ok = spin_until(client.node, lambda: {m.command_id for m in client.profiles.messages} >= set(ids),
+                    timeout=timeout, executor=client.executor)
+    assert ok, client.process.output()
+    return {m.command_id: m for m in client.profiles.messages}

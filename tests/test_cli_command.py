@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from rollflap_ros.node_process import package_prefix
+from rollflap_ros.harness.node_process import package_prefix
 from support import installed_executable
 
 pytestmark = pytest.mark.ros

@@ -287,7 +287,7 @@ def test_model_note_residual_roll_rate_with_the_wings_at_rest(u_star):
     import math
 
     from rollflap_ros.model.params import ModelParams
-    from rollflap_ros.model.rig import RigSimulator
+    from rollflap_ros.sim.rig import RigSimulator
 
     c_star, i_star, t_f, rate0, dt = 1.0, 0.3, 0.1, 2.0, 1e-3
     rig = RigSimulator(params=ModelParams(c_star=c_star, i_star=i_star, u_star=u_star), stroke_duration=t_f)

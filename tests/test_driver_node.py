@@ -13,10 +13,10 @@ import pytest
 from sensor_msgs.msg import JointState
 
 from hil.driver_client import DriverClient, driver_args
+from rollflap_ros.emulators.dynamixel import DynamixelEmulator
+from rollflap_ros.emulators.maestro import MaestroEmulator
 from rollflap_ros.hardware.calibration import load_calibration
-from rollflap_ros.hardware.dynamixel_emulator import DynamixelEmulator
 from rollflap_ros.hardware.maestro import MaestroError
-from rollflap_ros.hardware.maestro_emulator import MaestroEmulator
 from rollflap_ros.msg import DownstrokeProfile
 from support import REPO
 

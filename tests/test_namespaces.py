@@ -63,11 +63,20 @@ def test_two_rigs_in_two_namespaces_answer_and_fly_only_their_own_commands(ros_c
                        executor=executor)
         flown = next(r for r in results[ns].messages if r.command_id == command_id)
         assert flown.status == "flown" and flown.flown_roll == pytest.approx(roll, abs=math.radians(0.05))
-    # Each rig answered and flew only its own commands.
+    # Once both ends have discovered each other, each rig answers and flies every one of its own commands and none
+    # of the other's (during the warm-up a profile may go out before the sim has matched its planner: not counted).
+    sent = {ns: set(range(100, 104)) for ns in RIGS}
+    for ns, roll in zip(RIGS, (0.2, -0.3)):
+        for command_id in sorted(sent[ns]):
+            commands[ns].publish(RollCommand(id=command_id, roll_angle=roll))
+    assert spin_until(node, lambda: all(sent[ns] <= {r.command_id for r in results[ns].messages} for ns in RIGS),
+                      timeout=30.0, executor=executor), {ns: results[ns].messages[-3:] for ns in RIGS}
     for ns in RIGS:
         own = {p.command_id for p in profiles[ns].messages}
         assert all(math.isclose(p.requested_roll, 0.2 if ns == "/rig_a" else -0.3) for p in profiles[ns].messages)
-        assert own and own == {r.command_id for r in results[ns].messages}, (own, ns)
+        flown = {r.command_id for r in results[ns].messages}
+        assert sent[ns] <= own and flown <= own, (own, flown, ns)
+        assert all(r.status == "flown" for r in results[ns].messages if r.command_id in sent[ns]), ns
 
     # Services move too.
     plan = node.create_client(PlanRoll, "/rig_b/plan_roll")

@@ -1,72 +1,38 @@
-"""planner_node over real DDS: commands, the service, bad input, run-time parameters, a 1 kHz burst."""
+"""planner_node over real DDS: commands, the service, bad input, run-time parameters (floods:
+tests/test_planner_load.py)."""
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
-import rclpy
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, SetParameters
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from rollflap_ros.model.dynamics import simulate
 from rollflap_ros.model.params import ModelParams
-from rollflap_ros.msg import DownstrokeProfile, RollCommand
+from rollflap_ros.msg import RollCommand
 from rollflap_ros.srv import PlanRoll
-from support import Collector, installed_executable, spin_until
+from support import REPO, NodeProcess, answers_for, installed_executable, planner_client
 
 pytestmark = pytest.mark.ros
-QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-@pytest.fixture
-def planner(start_process):
-    return start_process([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0",
-                          "-p", "stroke_duration:=0.1"], name="planner")
+@pytest.fixture(scope="module")
+def planner(tmp_path_factory):
+    """One planner for the tests that talk to it: each must leave it as it found it (and shows it still answers)."""
+    process = NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0",
+                           "-p", "stroke_duration:=0.1"], tmp_path_factory.mktemp("planner") / "planner.log",
+                          cwd=REPO)
+    yield process
+    process.stop()
 
 
 @pytest.fixture
 def client(ros_context, planner):
     """A node in the test process with a command publisher, a profile collector and the planner's services."""
-    c = _client(ros_context, planner)
+    c = planner_client(ros_context, planner)
     yield c
     c.node.destroy_node()
-
-
-def _client(ros_context, planner, *, namespace=""):
-    """The test client for a running planner whose topics and service sit under ``namespace``."""
-    node = rclpy.create_node("planner_test_client", context=ros_context)
-    executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
-    executor.add_node(node)
-    profiles = Collector()
-    node.create_subscription(DownstrokeProfile, f"{namespace}/downstroke_profile", profiles, QOS)
-    commands = node.create_publisher(RollCommand, f"{namespace}/roll_command", QOS)
-    plan = node.create_client(PlanRoll, f"{namespace}/plan_roll")
-    assert plan.wait_for_service(timeout_sec=20.0), planner.output()
-    assert spin_until(node, lambda: commands.get_subscription_count() > 0, timeout=10.0, executor=executor)
-
-    class Client:
-        pass
-
-    c = Client()
-    c.node, c.executor, c.profiles, c.commands, c.plan, c.process = node, executor, profiles, commands, plan, planner
-
-    def call(service_client, request):
-        future = service_client.call_async(request)
-        executor.spin_until_future_complete(future, timeout_sec=10.0)
-        assert future.done(), planner.output()
-        return future.result()
-
-    c.call = call
-    return c
-
-
-def answers_for(client, ids, timeout=10.0):
-    ok = spin_until(client.node, lambda: {m.command_id for m in client.profiles.messages} >= set(ids),
-                    timeout=timeout, executor=client.executor)
-    assert ok, client.process.output()
-    return {m.command_id: m for m in client.profiles.messages}
 
 
 def test_a_command_is_answered_with_a_profile_that_the_reference_integrator_confirms(client):
@@ -147,104 +113,6 @@ def test_parameters_change_at_run_time_and_invalid_changes_are_rejected(client):
     assert all(r.successful for r in good.results), [r.reason for r in good.results]
     profile = client.call(client.plan, PlanRoll.Request(command=RollCommand(id=41, roll_angle=0.2))).profile
     assert profile.profile == "smooth" and profile.c_star == 2.0 and profile.feasible
-
-
-def test_a_burst_of_1000_commands_at_1khz_gets_exactly_one_answer_each(client):
-    n = 1000
-    start = time.perf_counter()
-    for k in range(n):
-        client.commands.publish(RollCommand(id=1000 + k, roll_angle=math.radians(-30.0 + 60.0 * k / n)))
-        while time.perf_counter() < start + (k + 1) * 1e-3:
-            pass
-    spin_until(client.node, lambda: len(client.profiles) >= n, timeout=60.0, executor=client.executor)
-    spin_until(client.node, lambda: False, timeout=0.5, executor=client.executor)  # catch duplicates
-    ids = [m.command_id for m in client.profiles.messages]
-    assert sorted(ids) == list(range(1000, 1000 + n)), client.process.output()[-2000:]
-    assert all(m.feasible for m in client.profiles.messages)
-
-
-def test_a_bad_start_up_parameter_stops_the_node_with_the_reason(start_process):
-    process = start_process([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=-1.0"],
-                            name="bad_planner")
-    assert process.proc.wait(timeout=30) == 2
-    assert "c_star" in process.output() and "out of range" in process.output()
-
-
-def _planner(start_process, *params):
-    args = [installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "stroke_duration:=0.1"]
-    for p in params:
-        args += ["-p", p] if ":=" in p and not p.startswith("__") else ["-r", p]
-    return start_process(args, name="planner")
-
-
-@pytest.mark.parametrize("speed", [8.0, 5.0])  # the shipped Maestro and Dynamixel calibrations' max_speed [rad/s]
-def test_a_calibration_speed_limit_starts_the_planner_and_commands_are_answered_out_of_reach(ros_context,
-                                                                                             start_process, speed):
-    # Issue 13 item 4: the node exited at start-up and answered every command "internal error".
-    process = _planner(start_process, f"max_wing_speed:={speed}")
-    c = _client(ros_context, process)
-    try:
-        # The node logs its (empty) reachable range once it is up (the log may come just after the service).
-        assert spin_until(c.node, lambda: "reachable roll [0.0, 0.0] deg" in process.output(), timeout=10.0,
-                          executor=c.executor), process.output()
-        c.commands.publish(RollCommand(id=51, roll_angle=0.2))
-        c.commands.publish(RollCommand(id=53, roll_angle=0.0))
-        answers = answers_for(c, [51, 53])
-        # Another duration has a sweep cap of its own: its table is built in the background, retry until it is.
-        deadline = time.monotonic() + 60.0
-        while True:
-            answers[52] = c.call(c.plan, PlanRoll.Request(command=RollCommand(id=52, roll_angle=0.2,
-                                                                              stroke_duration=0.2))).profile
-            if "being built" not in answers[52].reason or time.monotonic() > deadline:
-                break
-            spin_until(c.node, lambda: False, timeout=0.2, executor=c.executor)
-        for i, duration in ((51, 0.1), (52, 0.2)):
-            reason = answers[i].reason
-            assert not answers[i].feasible and reason.startswith("out of reach"), reason
-            assert (f"max_wing_speed {speed:g} rad/s allows sweeps up to {math.degrees(speed * duration / 2):.1f} deg "
-                    f"at t_f = {duration:g} s") in reason
-        assert answers[53].feasible and answers[53].sweep_right == answers[53].sweep_left  # the level stroke
-        assert "internal error" not in process.output() and process.proc.poll() is None
-    finally:
-        c.node.destroy_node()
-
-
-def test_a_10_s_stroke_at_the_highest_trajectory_rate_gets_a_bounded_answer(ros_context, start_process):
-    # Issue 13 item 9: a 44-byte command made a 17.6 MB answer (200,001 points).
-    from rclpy.serialization import serialize_message
-
-    process = _planner(start_process, "trajectory_rate:=20000.0")
-    c = _client(ros_context, process)
-    try:
-        c.commands.publish(RollCommand(id=61, roll_angle=0.3, stroke_duration=10.0))
-        c.commands.publish(RollCommand(id=62, roll_angle=0.3, stroke_duration=0.005))
-        answers = answers_for(c, [61, 62], timeout=30.0)
-        long, short = answers[61], answers[62]
-        assert long.feasible, long.reason
-        points = long.trajectory.points
-        assert len(points) == 1001  # rate lowered to 100 Hz to fit; both ends included
-        last = points[-1].time_from_start
-        assert last.sec + last.nanosec * 1e-9 == pytest.approx(10.0)
-        assert list(points[-1].positions) == pytest.approx([long.sweep_right, long.sweep_left], rel=1e-9)
-        assert len(serialize_message(long)) < 100_000
-        assert len(short.trajectory.points) == 101  # 20 kHz over 5 ms fits: not lowered
-    finally:
-        c.node.destroy_node()
-
-
-def test_topic_and_service_names_are_relative_and_diagnostics_absolute(ros_context, start_process):
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    process = _planner(start_process, "__ns:=/rig_a")
-    c = _client(ros_context, process, namespace="/rig_a")
-    try:
-        diagnostics = Collector()
-        c.node.create_subscription(DiagnosticArray, "/diagnostics", diagnostics, 10)
-        c.commands.publish(RollCommand(id=71, roll_angle=0.2))
-        assert answers_for(c, [71])[71].feasible
-        assert c.call(c.plan, PlanRoll.Request(command=RollCommand(id=72, roll_angle=0.1))).profile.feasible
-        assert c.node.count_subscribers("/roll_command") == 0 and c.node.count_subscribers("/rig_a/roll_command") == 1
-        assert spin_until(c.node, lambda: any(s.name == "rollflap_ros: planner" for m in diagnostics.messages
-                                              for s in m.status), timeout=10.0, executor=c.executor)
-    finally:
-        c.node.destroy_node()
+    back = client.call(set_params, SetParameters.Request(parameters=[_string("profile", "triangular"),
+                                                                     _double("c_star", 1.0)]))
+    assert all(r.successful for r in back.results), [r.reason for r in back.results]

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rollflap_ros.node_process import package_prefix
+from rollflap_ros.harness.node_process import package_prefix
 from rollflap_ros.recording import (DEFAULT_TOPICS, PARAMETERS_PREFIX, RECORDING_METADATA, message_definition,
                                     offered_qos_yaml, parameter_text, read_messages, read_parameters)
 from support import installed_executable, spin_until

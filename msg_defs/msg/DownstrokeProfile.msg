@@ -45,4 +45,7 @@ float64 predicted_roll_rate
 # and accelerations [rad/s^2] are filled too. Sampled at the planner's trajectory_rate, both ends included, with at
 # most 1001 points: a stroke longer than 1000 / trajectory_rate is sampled at 1000 / stroke_duration Hz instead, so an
 # answer stays under about 90 kB. Empty when there is no profile to fly.
+# The stroke fields above (profile, sweeps, peak times, stroke_duration) are what the sim and the driver fly; this
+# trajectory is the same kinematics sampled, for other consumers (a joint_trajectory_controller, a plot), and the
+# two agree to 1e-12 rad at every point.
 trajectory_msgs/JointTrajectory trajectory

@@ -1,7 +1,7 @@
 """The interface every servo backend implements, and what it reports.
 
 A backend owns its :class:`~rollflap_ros.hardware.serial_link.SerialLink` and the
-:class:`~rollflap_ros.hardware.calibration.SetpointLimiter`: :meth:`ServoBackend.send_setpoints`
+:class:`~rollflap_ros.domain.limits.SetpointLimiter`: :meth:`ServoBackend.send_setpoints`
 limits before it encodes, so no backend can put an unchecked setpoint on the wire.
 
 Call pattern from a timer: ``poll()`` (reconnect, read, keep-alive), then ``send_setpoints(...)``
@@ -21,13 +21,19 @@ from __future__ import annotations
 import abc
 import math
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable, ClassVar
 
-from rollflap_ros.hardware.calibration import Calibration, LimitedSetpoint, SetpointLimiter
+from rollflap_ros.domain.limits import LimitedSetpoint
+from rollflap_ros.hardware.calibration import Calibration
 from rollflap_ros.hardware.serial_link import LinkState, SerialLink
 
 __all__ = ["BackendStats", "DeviceError", "DeviceTimeout", "ServoBackend", "Telemetry"]
+
+
+# Telemetry frames kept for take_telemetry(): 2 s of a 500 Hz device between two takes.
+_MAX_FRAMES = 1024
 
 
 class DeviceError(RuntimeError):
@@ -58,6 +64,9 @@ class Telemetry:
     status
         Backend-specific status bits (rig link :class:`~rollflap_ros.hardware.riglink.Status`,
         Maestro error bits, Dynamixel error byte OR-ed over both servos).
+    sample_time
+        Host monotonic time the state describes, s: the device's clock mapped onto the host's, for a device that
+        stamps its frames (the rig); None otherwise (see :attr:`sampled`).
     """
 
     stamp: float
@@ -68,11 +77,22 @@ class Telemetry:
     roll: float | None = None
     roll_rate: float | None = None
     status: int = 0
+    sample_time: float | None = None
+
+    @property
+    def sampled(self) -> float:
+        """Host monotonic time the state describes, s: :attr:`sample_time`, or the arrival :attr:`stamp` for a device
+        whose frames carry no time."""
+        return self.stamp if self.sample_time is None else self.sample_time
 
 
 @dataclass(frozen=True)
 class BackendStats:
-    """Counters for diagnostics (all since the backend was built)."""
+    """Counters for diagnostics (all since the backend was built).
+
+    ``nonfinite``, ``angle_clamps`` and ``rate_limits`` are the limiter's setpoint pairs rejected, clamped and
+    rate-limited (:class:`~rollflap_ros.domain.limits.SetpointLimiter`: per pair, as in StrokeResult).
+    """
 
     link_state: str
     frames_sent: int
@@ -123,7 +143,7 @@ class ServoBackend(abc.ABC):
             if not value > 0:
                 raise ValueError(f"{type(self).__name__}: {what} must be > 0 s, got {value!r}")
         self.calibration = calibration
-        self.limiter = SetpointLimiter(calibration=calibration)
+        self.limiter = calibration.limiter()
         self._handshake_timeout = handshake_timeout
         self._silence_timeout = silence_timeout
         self._keepalive_period = keepalive_period
@@ -133,6 +153,7 @@ class ServoBackend(abc.ABC):
         self._last_rx = 0.0
         self._last_query = 0.0
         self._telemetry: Telemetry | None = None
+        self._frames: deque[Telemetry] = deque(maxlen=_MAX_FRAMES)  # received since the last take_telemetry()
         self.session = 0
         self.frames_sent = 0
         self.frames_received = 0
@@ -178,6 +199,7 @@ class ServoBackend(abc.ABC):
         link.reset_input()
         self._reset_parsers()
         self._telemetry = None
+        self._frames.clear()
         self.session += 1
         right, left = self._handshake(link)
         last = self.limiter.last
@@ -291,6 +313,18 @@ class ServoBackend(abc.ABC):
         """The latest telemetry (after a :meth:`poll`), or None if none arrived since the
         handshake. Backends without feedback report the commanded positions, ``measured=False``."""
         return self._telemetry
+
+    def take_telemetry(self) -> tuple[Telemetry, ...]:
+        """Every telemetry frame received since the last call (at most the last 1024), oldest first: what a
+        recording of the device's state needs, where :meth:`read_telemetry` gives only the latest."""
+        frames = tuple(self._frames)
+        self._frames.clear()
+        return frames
+
+    def _receive_telemetry(self, telemetry: Telemetry) -> None:
+        """A new telemetry frame (from :meth:`_handle_rx`, or a backend's commanded positions)."""
+        self._telemetry = telemetry
+        self._frames.append(telemetry)
 
     def silent(self) -> bool:
         """True if connected but nothing has come from the device for ``silence_timeout``."""

@@ -1,4 +1,5 @@
-"""Per-servo calibration and the one limit check every setpoint passes before it is encoded.
+"""Per-servo calibration: device units, and the joint limits the one limit check (:mod:`rollflap_ros.domain.limits`)
+applies before a setpoint is encoded.
 
 Joint angles are radians, "down-stroke positive" for each wing (docs/model.md). A calibration maps a
 joint angle to the device's own unit (Maestro quarter-microseconds, Dynamixel position ticks, rig
@@ -34,13 +35,13 @@ from typing import Any, Mapping
 
 import yaml
 
+from rollflap_ros.domain.limits import MAX_STEP_TIME, JointLimits, SetpointLimiter
+
 __all__ = [
     "BACKENDS",
     "JOINT_NAMES",
     "Calibration",
     "JointCalibration",
-    "LimitedSetpoint",
-    "SetpointLimiter",
     "calibration_from_dict",
     "load_calibration",
 ]
@@ -100,8 +101,9 @@ class JointCalibration:
         Raises
         ------
         ValueError
-            If ``angle`` is not finite or lies outside the angle limits: only setpoints that came
-            out of :class:`SetpointLimiter` may be encoded; or if no device unit maps inside the limits.
+            If ``angle`` is not finite or lies outside the angle limits: only setpoints that came out of
+            :class:`~rollflap_ros.domain.limits.SetpointLimiter` may be encoded; or if no device unit maps inside the
+            limits.
         """
         if not math.isfinite(angle) or not (
             self.min_angle - _LIMIT_SLACK <= angle <= self.max_angle + _LIMIT_SLACK
@@ -124,6 +126,11 @@ class JointCalibration:
     def from_device(self, value: int) -> float:
         """Convert device units to a joint angle in rad (down-stroke positive)."""
         return (value - self.neutral) / (self.direction * self.scale)
+
+    @property
+    def limits(self) -> JointLimits:
+        """This joint's angle and speed limits, for the limit check."""
+        return JointLimits(low=self.min_angle, high=self.max_angle, max_speed=self.max_speed)
 
 
 @dataclass(frozen=True)
@@ -152,6 +159,13 @@ class Calibration:
     def joints(self) -> tuple[JointCalibration, JointCalibration]:
         """(right, left), in the order of :data:`JOINT_NAMES`."""
         return (self.right, self.left)
+
+    def limiter(self, *, max_step_time: float = MAX_STEP_TIME) -> SetpointLimiter:
+        """The one limit check (:class:`~rollflap_ros.domain.limits.SetpointLimiter`) with these joints' angle and
+        speed limits, starting at the safe pose; ``max_step_time`` [s] is the longest time one step may count for the
+        speed limit."""
+        return SetpointLimiter(joints=(self.right.limits, self.left.limits), safe_pose=self.safe_pose,
+                               max_step_time=max_step_time)
 
 
 def _shown(value: Any) -> str:
@@ -323,133 +337,3 @@ def _yaml_error(exc: yaml.YAMLError) -> str:
     # Quoted parts of the problem are text from the file (a character, an alias, a tag): leave them out.
     problem = re.sub(r"'[^']*'|\"[^\"]*\"", "...", problem)
     return f"not valid YAML ({type(exc).__name__}{where}{': ' + problem if problem else ''})"
-
-
-@dataclass(frozen=True)
-class LimitedSetpoint:
-    """A setpoint pair that passed :class:`SetpointLimiter`: safe to encode.
-
-    Attributes
-    ----------
-    right, left
-        Joint angles in rad (down-stroke positive), inside the limits and within the speed limit
-        of the previous limited setpoint.
-    nonfinite
-        A requested angle was NaN or infinite; that joint held its last valid setpoint.
-    angle_clamped
-        A requested angle was outside its limits and was clamped.
-    rate_limited
-        A step exceeded ``max_speed * dt`` and was shortened.
-    """
-
-    right: float
-    left: float
-    nonfinite: bool = False
-    angle_clamped: bool = False
-    rate_limited: bool = False
-
-
-class SetpointLimiter:
-    """The one limit check: angle limits, speed limit, non-finite rejection.
-
-    It starts at the calibration's safe pose (call :meth:`reset` with measured positions when
-    the servos report them), so the first step is rate limited too. Nothing here jumps: the only way to a new pose
-    is :meth:`limit`, one speed-limited step at a time (:meth:`reset` says where the servos already are).
-
-    Parameters
-    ----------
-    calibration
-        Both joints' limits and speed limits.
-    max_step_time
-        Longest time, s, that one step may count for the speed limit (default 20 ms: 10 periods at 500 Hz).
-
-    Attributes
-    ----------
-    nonfinite_count, angle_clamp_count, rate_limit_count
-        Per-joint events since construction (a pair with both joints clamped counts 2).
-    """
-
-    def __init__(self, *, calibration: Calibration, max_step_time: float = 0.02) -> None:
-        if not (math.isfinite(max_step_time) and max_step_time > 0.0):
-            raise ValueError(f"SetpointLimiter: max_step_time must be finite and > 0 s, got {max_step_time!r}")
-        self._max_step_time = max_step_time
-        self._joints = calibration.joints
-        self._safe_pose = calibration.safe_pose
-        self._last = list(calibration.safe_pose)
-        self.nonfinite_count = 0
-        self.angle_clamp_count = 0
-        self.rate_limit_count = 0
-
-    @property
-    def last(self) -> tuple[float, float]:
-        """The last limited (right, left) setpoint in rad."""
-        return (self._last[0], self._last[1])
-
-    @property
-    def max_step_time(self) -> float:
-        """Longest time one step may count for the speed limit, s."""
-        return self._max_step_time
-
-    def reset(self, *, right: float, left: float) -> LimitedSetpoint:
-        """Restart from a known pose (rad), e.g. the servos' measured positions.
-
-        The pose is clamped to the angle limits (not rate limited: it is where the servos are).
-        Non-finite values fall back to the safe pose.
-        """
-        flags = {"nonfinite": False, "angle_clamped": False}
-        for index, (joint, value) in enumerate(zip(self._joints, (right, left))):
-            if not math.isfinite(value):
-                value = self._safe_pose[index]
-                flags["nonfinite"] = True
-            clamped = min(max(value, joint.min_angle), joint.max_angle)
-            flags["angle_clamped"] |= clamped != value
-            self._last[index] = clamped
-        return LimitedSetpoint(self._last[0], self._last[1], **flags)
-
-    def limit(self, *, right: float, left: float, dt: float) -> LimitedSetpoint:
-        """Limit a requested setpoint pair.
-
-        Parameters
-        ----------
-        right, left
-            Requested joint angles in rad, down-stroke positive. Any float, including NaN/inf.
-        dt
-            Time since the previous limited setpoint in s (> 0, finite); sets the largest step,
-            ``max_speed * dt``.
-
-        Returns
-        -------
-        LimitedSetpoint
-            The safe setpoint and what the limiter did to it.
-
-        Raises
-        ------
-        ValueError
-            If ``dt`` is not a finite positive number.
-        """
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ValueError(f"SetpointLimiter.limit: dt must be a finite number > 0 s, got {dt!r}")
-        nonfinite = clamped_any = rated_any = False
-        for index, (joint, value) in enumerate(zip(self._joints, (right, left))):
-            previous = self._last[index]
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
-                self.nonfinite_count += 1
-                nonfinite = True
-                continue
-            clamped = min(max(float(value), joint.min_angle), joint.max_angle)
-            if clamped != value:
-                self.angle_clamp_count += 1
-                clamped_any = True
-            # A stalled stream (GC pause, reconnect) must not turn into one big jump that the servo would then make
-            # at its own top speed: the step is bounded as if at most max_step_time had passed.
-            max_step = joint.max_speed * min(dt, self._max_step_time)
-            step = min(max(clamped - previous, -max_step), max_step)
-            if step != clamped - previous:
-                self.rate_limit_count += 1
-                rated_any = True
-            # previous and clamped are both inside the limits, so the stepped value is too.
-            self._last[index] = min(max(previous + step, joint.min_angle), joint.max_angle)
-        return LimitedSetpoint(
-            self._last[0], self._last[1], nonfinite=nonfinite, angle_clamped=clamped_any,
-            rate_limited=rated_any,
-        )

@@ -31,7 +31,9 @@ __all__ = [
     "Instruction",
     "Packet",
     "PacketReader",
+    "BAUD_RATES",
     "build_packet",
+    "check_baud",
     "ping",
     "read",
     "status",
@@ -47,6 +49,8 @@ __all__ = [
 ]
 
 HEADER = b"\xff\xff\xfd\x00"
+# Baud rates an X-series servo can be set to (its Baud Rate register, address 8); any other rate cannot reach it.
+BAUD_RATES = (9600, 57600, 115200, 1_000_000, 2_000_000, 3_000_000, 4_000_000, 4_500_000)
 BROADCAST_ID = 0xFE
 MAX_ID = 0xFC
 ADDR_TORQUE_ENABLE = 64   # 1 byte
@@ -77,6 +81,13 @@ class Instruction(enum.IntEnum):
     SYNC_READ = 0x82
     SYNC_WRITE = 0x83
     STATUS = 0x55
+
+
+def check_baud(baud: int) -> int:
+    """``baud`` if an X-series servo can run at it (:data:`BAUD_RATES`), else ValueError naming the rates."""
+    if baud not in BAUD_RATES:
+        raise ValueError(f"baud {baud} is not a Dynamixel X-series rate {BAUD_RATES}")
+    return baud
 
 
 def _id(value: int, *, broadcast: bool) -> int:

@@ -20,13 +20,19 @@ import math
 import time
 from typing import Any
 
+from rollflap_ros.domain.limits import LimitedSetpoint
 from rollflap_ros.hardware import dynamixel
 from rollflap_ros.hardware.backend import DeviceError, ServoBackend, Telemetry
-from rollflap_ros.hardware.calibration import LimitedSetpoint
 from rollflap_ros.hardware.dynamixel import Instruction, PacketReader
 from rollflap_ros.hardware.serial_link import LinkState, SerialLink
 
-__all__ = ["DynamixelBackend"]
+__all__ = ["DynamixelBackend", "bus_watchdog_for"]
+
+
+def bus_watchdog_for(*, stream_rate: float) -> float:
+    """The Bus Watchdog [s] for a host streaming at ``stream_rate`` [Hz]: 0.5 s, or 4 stream periods if longer (the
+    driver sends a packet every period, or every 50 ms keep-alive when idle), at most 2.54 s (127 x 20 ms)."""
+    return min(dynamixel.BUS_WATCHDOG_MAX * dynamixel.BUS_WATCHDOG_UNIT, max(0.5, 4.0 / stream_rate))
 
 
 class DynamixelBackend(ServoBackend):
@@ -221,8 +227,8 @@ class DynamixelBackend(ServoBackend):
                 self._positions[packet.dxl_id] = packet.position()
         if all(i in self._positions for i in self._ids) and not self._awaiting:
             right, left = (joint.from_device(self._positions[joint.channel]) for joint in self.calibration.joints)
-            self._telemetry = Telemetry(stamp=self._clock(), right=right, left=left, measured=True,
-                                        status=status_bits)
+            self._receive_telemetry(Telemetry(stamp=self._clock(), right=right, left=left, measured=True,
+                                              status=status_bits))
             self._positions.clear()
 
     def _reset_parsers(self) -> None:

@@ -96,9 +96,9 @@ class MaestroBackend(ServoBackend):
     def _setpoint_bytes(self, right: int, left: int, *, sample_time: float) -> bytes:
         del sample_time  # the Maestro protocols have no time field: a target applies when it arrives
         cal = self.calibration
-        self._telemetry = Telemetry(stamp=self._clock(), right=cal.right.from_device(right),
-                                    left=cal.left.from_device(left), measured=False,
-                                    status=int(self.errors))
+        self._receive_telemetry(Telemetry(stamp=self._clock(), right=cal.right.from_device(right),
+                                          left=cal.left.from_device(left), measured=False,
+                                          status=int(self.errors)))
         if self._multiple:
             pairs = sorted(((cal.right.channel, right), (cal.left.channel, left)))
             return self.encoder.set_multiple_targets(first_channel=pairs[0][0], targets=[t for _, t in pairs])

@@ -19,6 +19,7 @@ from typing import Any
 
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.backend import DeviceError, ServoBackend, Telemetry
+from rollflap_ros.hardware.clock_map import ClockMap
 from rollflap_ros.hardware.riglink import FrameReader, MsgType, Role
 from rollflap_ros.hardware.serial_link import LinkState, SerialLink
 
@@ -64,6 +65,7 @@ class RigBackend(ServoBackend):
         self.restarts_detected = 0
         self._unarmed = False
         self._hello_seq = 0
+        self._device_clock = ClockMap()  # TELEMETRY stamps -> host time
 
     @property
     def seq(self) -> int:
@@ -77,6 +79,7 @@ class RigBackend(ServoBackend):
 
     def _handshake(self, link: SerialLink) -> tuple[float, float]:
         self.device_hello = None
+        self._device_clock.reset()  # a new session: the device's clock may have restarted
         self._unarmed = False
         self._hello_seq = self._seq
         self._send(self._frame(riglink.Hello(role=Role.HOST, telemetry_rate_hz=self._rate)))
@@ -136,12 +139,17 @@ class RigBackend(ServoBackend):
             self.frames_received += 1
             if isinstance(message, riglink.Telemetry):
                 self.last_telemetry_frame = message
-                self._telemetry = Telemetry(
-                    stamp=self._clock(),
+                # The frame describes the device's state at its own timestamp: on the host's clock that is the
+                # stamp plus the offset of the fastest frames, not the arrival (which a busy host may delay).
+                arrival = self._clock()
+                device_time = self._device_clock.observe(stamp_us=message.timestamp_us, arrival=arrival)
+                self._receive_telemetry(Telemetry(
+                    stamp=arrival,
                     right=cal.right.from_device(round(message.right * 1e6)),
                     left=cal.left.from_device(round(message.left * 1e6)),
                     measured=True, device_time=message.timestamp_us * 1e-6, roll=message.roll,
-                    roll_rate=message.roll_rate, status=int(message.status))
+                    roll_rate=message.roll_rate, status=int(message.status),
+                    sample_time=device_time + self._device_clock.offset))
             elif isinstance(message, riglink.Hello):
                 self.device_hello = message
             elif isinstance(message, riglink.ErrorReply):

@@ -10,8 +10,8 @@ zeros cannot slip past the zero initial value. Angles travel as int32 micro-radi
 int32 micro-radians per second, the device clock as uint64 microseconds, the host's sample time of a
 SETPOINT as uint32 microseconds of the host's monotonic clock (wrapping every 2**32 us, 71.6 min).
 
-Protocol version 2 added that sample time to SETPOINT (v1 had none); the HELLO layout is the same in
-every version, so each end can read the other's version and refuse a mismatch.
+This is protocol version 2 (:data:`PROTOCOL_VERSION`). The HELLO layout is the same in every version, so each end
+can read the other's version and refuse a mismatch (docs/rig-protocol.md, "Versions").
 """
 
 from __future__ import annotations

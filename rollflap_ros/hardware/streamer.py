@@ -12,7 +12,7 @@ limit); after :meth:`deactivate`, one step towards the safe pose at ``park_speed
 ("parking"); otherwise, with the e-stop latched or the link not connected, nothing. Every setpoint passes the
 backend's limiter (angle and speed limits): nothing ever jumps to the safe pose.
 
-What becomes of each stroke (:class:`~rollflap_ros.model.flight.StrokeOutcome`, one per stroke, never none):
+What becomes of each stroke (:class:`~rollflap_ros.domain.outcome.StrokeOutcome`, one per stroke, never none):
 
 * FLOWN: it ran to its end and ``result_delay`` later its result is released by :meth:`SetpointStreamer.tick`.
 * INTERRUPTED: it had started and was cut short: the e-stop or deactivation (returned by :meth:`estop`,
@@ -30,11 +30,13 @@ from typing import Callable
 
 import numpy as np
 
+from rollflap_ros.domain.limits import LimitedSetpoint
+from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome, StrokeTicket
+from rollflap_ros.domain.periods import PeriodStats
 from rollflap_ros.hardware.backend import ServoBackend, Telemetry
-from rollflap_ros.hardware.calibration import LimitedSetpoint
 from rollflap_ros.hardware.serial_link import LinkState
 from rollflap_ros.hardware.stroke_player import Phase, StrokeEvent, StrokePlayer
-from rollflap_ros.model.flight import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome, StrokeTicket
+from rollflap_ros.model import checks
 
 __all__ = ["SetpointStreamer", "StreamStats", "TickReport"]
 
@@ -63,12 +65,16 @@ class TickReport:
         before it (so it includes the feedback path's delay); NaN where the device measures no position (Maestro).
     telemetry
         The device's latest telemetry after this tick's poll, or None if none arrived since the handshake.
+    frames
+        Every telemetry frame that arrived since the previous tick, oldest first (each with the time it describes,
+        :attr:`~rollflap_ros.hardware.backend.Telemetry.sampled`): one state per frame, for whoever publishes them.
     """
 
     sent: LimitedSetpoint | None
     events: tuple[StrokeEvent, ...]
     results: tuple[StrokeOutcome, ...]
     telemetry: Telemetry | None
+    frames: tuple[Telemetry, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -137,18 +143,16 @@ class SetpointStreamer:
     Attributes
     ----------
     inputs_rejected
-        Streamed setpoint pairs with a non-finite angle (:meth:`stream`); each reaches the limiter, which holds the
-        last good angle of that joint.
+        Streamed setpoint pairs with a non-finite angle (:meth:`stream`); each reaches the limiter, which rejects the
+        pair and holds both joints' last good angles.
     """
 
     def __init__(self, *, backend: ServoBackend, player: StrokePlayer, period: float, result_delay: float,
                  park_speed: float | None = None, clock: Callable[[], float] = time.monotonic) -> None:
-        if not (math.isfinite(period) and period > 0.0):
-            raise ValueError(f"SetpointStreamer: period must be finite and > 0 s, got {period!r}")
-        if not (math.isfinite(result_delay) and result_delay >= 0.0):
-            raise ValueError(f"SetpointStreamer: result_delay must be finite and >= 0 s, got {result_delay!r}")
-        if park_speed is not None and not (math.isfinite(park_speed) and park_speed > 0.0):
-            raise ValueError(f"SetpointStreamer: park_speed must be finite and > 0 rad/s, got {park_speed!r}")
+        checks.positive("SetpointStreamer: period", period, unit="s")
+        checks.non_negative("SetpointStreamer: result_delay", result_delay, unit="s")
+        if park_speed is not None:
+            checks.positive("SetpointStreamer: park_speed", park_speed, unit="rad/s")
         self.backend = backend
         self._player = player
         self._period = period
@@ -162,8 +166,7 @@ class SetpointStreamer:
         self._flying: _Book | None = None
         self._pending: list[_Book] = []
         self._cut: list[StrokeOutcome] = []  # interrupted between ticks, released by the next tick
-        self._last_tick = math.nan
-        self._periods: list[float] = []
+        self._periods = PeriodStats()  # every tick period since the last take_stats
         self._latencies: list[float] = []
         self._last_sent: tuple[float, float] | None = None
         self._books_at_send: list[_Book] = []
@@ -221,9 +224,8 @@ class SetpointStreamer:
         tuple of StrokeOutcome
             The flying stroke, INTERRUPTED, and the strokes not started yet, REFUSED.
         """
-        if park_speed is not None and not (math.isfinite(park_speed) and park_speed > 0.0):
-            raise ValueError(f"SetpointStreamer.deactivate: park_speed must be finite and > 0 rad/s, "
-                             f"got {park_speed!r}")
+        if park_speed is not None:
+            checks.positive("SetpointStreamer.deactivate: park_speed", park_speed, unit="rad/s")
         outcomes = self._cut_all(reason)
         self._active = False
         self._forget_inputs()
@@ -299,8 +301,8 @@ class SetpointStreamer:
     def stream(self, *, right: float, left: float, now: float) -> bool:
         """A streamed wing setpoint pair [rad] at ``now`` [s]; False (and dropped) if not active.
 
-        A pair with a non-finite angle counts in :attr:`inputs_rejected` (active or not); the limiter holds that
-        joint's last good angle.
+        A pair with a non-finite angle counts in :attr:`inputs_rejected` (active or not); the limiter rejects it and
+        holds both joints' last good angles.
         """
         if not (math.isfinite(right) and math.isfinite(left)):
             self.inputs_rejected += 1
@@ -312,12 +314,9 @@ class SetpointStreamer:
     # ---- the tick ---------------------------------------------------------------------------
     def tick(self, *, now: float) -> TickReport:
         """Poll the device, stream this tick's setpoint and release the results that are due, at ``now`` [s]."""
-        if math.isfinite(self._last_tick):
-            self._periods.append(now - self._last_tick)
-            dt = now - self._last_tick
-        else:
+        dt = self._periods.tick(now)
+        if math.isnan(dt):
             dt = self._period
-        self._last_tick = now
         backend = self.backend
         backend.poll()
         self._track_error()
@@ -327,7 +326,8 @@ class SetpointStreamer:
             sent, events = self._stream(now=now, dt=max(dt, _MIN_DT))
         results = tuple(self._cut) + self._release_due(now=now)
         self._cut = []
-        return TickReport(sent=sent, events=events, results=results, telemetry=backend.read_telemetry())
+        return TickReport(sent=sent, events=events, results=results, telemetry=backend.read_telemetry(),
+                          frames=backend.take_telemetry())
 
     def _stream(self, *, now: float, dt: float) -> tuple[LimitedSetpoint, tuple[StrokeEvent, ...]]:
         backend = self.backend
@@ -482,11 +482,13 @@ class SetpointStreamer:
     # ---- statistics -------------------------------------------------------------------------
     def take_stats(self, *, now: float) -> StreamStats:
         """Close the current statistics window at ``now`` [s], return its figures and start the next window."""
-        periods, self._periods = np.asarray(self._periods, dtype=float), []
+        periods = self._periods.summary()
+        jitter = self._periods.jitter_p99(nominal=self._period)
+        self._periods.clear()
         latencies, self._latencies = np.asarray(self._latencies, dtype=float), []
         telemetry = self.backend.read_telemetry()
         return StreamStats(
-            achieved_rate_hz=float(1.0 / periods.mean()) if periods.size else 0.0,
-            period_jitter_p99_s=float(np.percentile(np.abs(periods - self._period), 99)) if periods.size else math.nan,
+            achieved_rate_hz=float(periods["rate"]) if periods["n"] else 0.0,
+            period_jitter_p99_s=jitter,
             profile_latency_max_s=float(latencies.max()) if latencies.size else math.nan,
             telemetry_age_s=now - telemetry.stamp if telemetry is not None else math.nan)

@@ -13,7 +13,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
-from rollflap_ros.model.flight import StrokeTicket
+from rollflap_ros.domain.outcome import StrokeTicket
+from rollflap_ros.model import checks
 
 
 class Phase(str, enum.Enum):
@@ -64,9 +65,7 @@ class StrokePlayer:
 
     def __post_init__(self) -> None:
         for name in ("watchdog_timeout", "start_tolerance", "settle_time", "preposition_speed"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+            checks.positive(name, getattr(self, name))
 
     def play(self, ticket: StrokeTicket) -> None:
         """Fly ``ticket`` after the strokes already queued."""

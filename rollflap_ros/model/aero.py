@@ -72,7 +72,7 @@ def wing_torque_scalar(*, w: float, u: float) -> float:
 
     The same regimes, constants and series as the array form; for callers that step one state at a time (the rig
     simulator, ~1000 steps per simulated second), where numpy's per-call overhead on 0-d arrays would be most of the
-    cost. tests/model/test_rig.py checks it against :func:`wing_torque` to 1e-15.
+    cost. tests/sim/test_rig.py checks it against :func:`wing_torque` to 1e-15.
 
     Returns
     -------

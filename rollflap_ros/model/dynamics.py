@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.integrate import solve_ivp
 
+from . import checks
 from .aero import wing_torque
 from .kinematics import validate_profile, wing_motion, wing_rate_on_branch
 from .params import ModelParams
@@ -111,11 +112,9 @@ class Trajectory:
 
 def _validate_strokes(sweeps: tuple[np.ndarray, ...], peaks: tuple[np.ndarray, ...]) -> None:
     for name, value in zip(("sweep_right", "sweep_left"), sweeps):
-        if not np.all(np.isfinite(value)) or np.any(value < 0.0):
-            raise ValueError(f"{name} must be finite and >= 0 (rad)")
+        checks.all_non_negative(name, value, unit="rad")
     for name, value in zip(("peak_right", "peak_left"), peaks):
-        if not np.all(np.isfinite(value)) or np.any((value < 0.0) | (value > 1.0)):
-            raise ValueError(f"{name} must be in [0, 1] (fraction of the stroke)")
+        checks.fractions(name, value)
 
 
 def simulate(

@@ -40,10 +40,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import validate_profile, wing_motion
+from . import checks
+from .kinematics import MAX_SWEEP, STROKE_DURATION_RANGE, validate_profile, wing_motion
 from .params import ModelParams
 from .reach import MAX_STEPS, ReachTable, build_reach, steps_for, stiffness
-from .stroke import STROKE_DURATION_RANGE
 from .zero_momentum import validate_rule
 
 # Peak |d²φ/dτ²| of a stroke is this times Δφ / min(p, 1 − p) (kinematics._shape).
@@ -78,16 +78,10 @@ def trajectory_rate(*, stroke_duration: float, rate_hz: float, max_points: int =
     """
     if not (isinstance(max_points, int) and max_points >= 2):
         raise ValueError(f"max_points must be an integer >= 2, got {max_points!r}")
-    for name, value in (("stroke_duration", stroke_duration), ("rate_hz", rate_hz)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
-            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    checks.positive("stroke_duration", stroke_duration, unit="s")
+    checks.positive("rate_hz", rate_hz, unit="Hz")
     # sample() takes ceil(t_f · rate − 1e-9) + 1 points; the factor keeps rounding from adding one.
     return min(float(rate_hz), (max_points - 1) / stroke_duration * (1.0 - 1e-12))
-
-
-def _positive_or_none(name: str, value: float | None) -> None:
-    if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} must be None or a finite number > 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -116,12 +110,12 @@ class PlannerLimits:
     stroke_duration_range: tuple[float, float] = STROKE_DURATION_RANGE
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.max_sweep, (int, float)) and 0.0 < self.max_sweep <= math.pi):
+        if not (isinstance(self.max_sweep, (int, float)) and 0.0 < self.max_sweep <= MAX_SWEEP):
             raise ValueError(f"max_sweep must be in (0, pi] rad, got {self.max_sweep!r}")
         if not (isinstance(self.peak_time_min, (int, float)) and 0.0 <= self.peak_time_min < 0.5):
             raise ValueError(f"peak_time_min must be in [0, 0.5), got {self.peak_time_min!r}")
-        _positive_or_none("max_wing_speed", self.max_wing_speed)
-        _positive_or_none("max_wing_accel", self.max_wing_accel)
+        checks.positive_or_none("max_wing_speed", self.max_wing_speed, unit="rad/s")
+        checks.positive_or_none("max_wing_accel", self.max_wing_accel, unit="rad/s^2")
         shortest, longest = self.stroke_duration_range
         if not (math.isfinite(shortest) and math.isfinite(longest) and 0.0 < shortest <= longest):
             raise ValueError(f"stroke_duration_range must be finite with 0 < shortest <= longest s, "
@@ -148,7 +142,7 @@ class PlannerPolicy:
 
     def __post_init__(self) -> None:
         validate_rule(self.rule)
-        if not (isinstance(self.nominal_sweep, (int, float)) and 0.0 < self.nominal_sweep <= math.pi):
+        if not (isinstance(self.nominal_sweep, (int, float)) and 0.0 < self.nominal_sweep <= MAX_SWEEP):
             raise ValueError(f"nominal_sweep must be in (0, pi] rad, got {self.nominal_sweep!r}")
         if not isinstance(self.widen, bool):
             raise ValueError(f"widen must be a bool, got {self.widen!r}")

@@ -14,10 +14,20 @@ is not represented (the finite one-sided acceleration is).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike
 
+from . import checks
+
 PROFILES = ("triangular", "smooth")
+# Stroke durations t_f [s] that any part of the package plans or flies: the planner answers a request outside this
+# range infeasible, and the rigs (sim, driver, emulator) refuse a profile outside it. A 1e9 s stroke would need
+# 5e11 trajectory points; a 1e-9 s one wing speeds of 1e9 rad/s.
+STROKE_DURATION_RANGE = (0.005, 10.0)
+# Largest sweep Δφ of either wing [rad]: half a turn, what the planner's max_sweep allows at most.
+MAX_SWEEP = math.pi
 
 
 def validate_profile(profile: str) -> str:
@@ -25,13 +35,6 @@ def validate_profile(profile: str) -> str:
     if profile not in PROFILES:
         raise ValueError(f"profile must be one of {PROFILES}, got {profile!r}")
     return profile
-
-
-def _validate_stroke(sweep: np.ndarray, peak: np.ndarray) -> None:
-    if not np.all(np.isfinite(sweep)) or np.any(sweep < 0.0):
-        raise ValueError("sweep must be finite and >= 0 (rad)")
-    if not np.all(np.isfinite(peak)) or np.any((peak < 0.0) | (peak > 1.0)):
-        raise ValueError("peak must be in [0, 1] (fraction of the stroke)")
 
 
 def _rate_shape(profile: str, x: np.ndarray, rising: np.ndarray) -> np.ndarray:
@@ -144,7 +147,8 @@ def wing_motion(
     sweep = np.asarray(sweep, dtype=float)
     peak = np.asarray(peak, dtype=float)
     tau = np.asarray(tau, dtype=float)
-    _validate_stroke(sweep, peak)
+    checks.all_non_negative("sweep", sweep, unit="rad")
+    checks.fractions("peak", peak)
     if np.any((tau < 0.0) | (tau > 1.0)):
         raise ValueError("tau must be in [0, 1]")
     rising = tau < peak

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
+from . import checks
 from .kinematics import validate_profile
 from .params import ModelParams
 from .zero_momentum import DEFAULT_N_SCAN, solve_peak_times, validate_rule
@@ -82,8 +83,7 @@ class FeasibleBoundary:
 
 
 def _validate_sweep_grid(resolution: float, max_sweep: float) -> None:
-    if not (math.isfinite(max_sweep) and max_sweep > 0.0):
-        raise ValueError(f"max_sweep must be finite and > 0 rad, got {max_sweep!r}")
+    checks.positive("max_sweep", max_sweep, unit="rad")
     if not (math.isfinite(resolution) and 0.0 < resolution <= max_sweep):
         raise ValueError(f"resolution must be in (0, max_sweep] rad, got {resolution!r}")
 

@@ -2,25 +2,9 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, fields, replace
 
-
-def _check_finite(name: str, value: float) -> None:
-    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-
-
-def _check_positive(name: str, value: float) -> None:
-    _check_finite(name, value)
-    if value <= 0.0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-
-
-def _check_non_negative(name: str, value: float) -> None:
-    _check_finite(name, value)
-    if value < 0.0:
-        raise ValueError(f"{name} must be >= 0, got {value!r}")
+from . import checks
 
 
 @dataclass(frozen=True)
@@ -43,9 +27,9 @@ class ModelParams:
     u_star: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_positive("c_star", self.c_star)
-        _check_non_negative("i_star", self.i_star)
-        _check_non_negative("u_star", self.u_star)
+        checks.positive("c_star", self.c_star)
+        checks.non_negative("i_star", self.i_star)
+        checks.non_negative("u_star", self.u_star)
         for f in fields(self):
             object.__setattr__(self, f.name, float(getattr(self, f.name)))
 
@@ -64,8 +48,8 @@ class ModelParams:
         ModelParams
             Same C* and I*; U scaled by ``duration / reference_duration`` (U = V∞ t_f / s̄ is linear in t_f).
         """
-        _check_positive("duration", duration)
-        _check_positive("reference_duration", reference_duration)
+        checks.positive("duration", duration)
+        checks.positive("reference_duration", reference_duration)
         return replace(self, u_star=self.u_star * duration / reference_duration)
 
 
@@ -104,9 +88,9 @@ class PhysicalParams:
 
     def __post_init__(self) -> None:
         for name in ("air_density", "mean_chord", "wing_length", "body_inertia", "stroke_duration", "c_n0"):
-            _check_positive(name, getattr(self, name))
-        _check_non_negative("wing_inertia", self.wing_inertia)
-        _check_non_negative("airspeed", self.airspeed)
+            checks.positive(name, getattr(self, name))
+        checks.non_negative("wing_inertia", self.wing_inertia)
+        checks.non_negative("airspeed", self.airspeed)
         for f in fields(self):
             object.__setattr__(self, f.name, float(getattr(self, f.name)))
 
@@ -137,7 +121,7 @@ class PhysicalParams:
             ("stroke_duration", stroke_duration),
             ("c_n0", c_n0),
         ):
-            _check_positive(name, value)
+            checks.positive(name, value)
         kappa = air_density * c_n0 * mean_chord * wing_length**4 / 8.0
         body_inertia = kappa / model.c_star
         return cls(

@@ -113,26 +113,25 @@ def processes(start_process):
             pass  # start_process's stop() terminates it
 
 
-@pytest.fixture
-def planner(processes):
+def _model_node(processes, executable: str, name: str):
+    """A starter of ``executable`` with the suite's model (C* = 1, t_f = 0.1 s) and ``name:=value`` overrides."""
     def start(*overrides: str):
-        args = [installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "stroke_duration:=0.1"]
+        args = [installed_executable(executable), "--ros-args", "-p", "c_star:=1.0", "-p", "stroke_duration:=0.1"]
         for override in overrides:
             args += ["-p", override]
-        return processes(args, name="planner")
+        return processes(args, name=name)
 
     return start
+
+
+@pytest.fixture
+def planner(processes):
+    return _model_node(processes, "planner_node", "planner")
 
 
 @pytest.fixture
 def sim(processes):
-    def start(*overrides: str):
-        args = [installed_executable("sim_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "stroke_duration:=0.1"]
-        for override in overrides:
-            args += ["-p", override]
-        return processes(args, name="sim")
-
-    return start
+    return _model_node(processes, "sim_node", "sim")
 
 
 @pytest.fixture

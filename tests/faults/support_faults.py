@@ -9,13 +9,13 @@ a fault the test did not inject. The child is controlled over a pipe (``DevicePr
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import struct
 import time
 from dataclasses import dataclass
 
 from rollflap_ros.hardware.calibration import Calibration, load_calibration
+from device_process import ChildDevice
 from support import REPO, Collector, spin_until
 
 CAL_DIR = REPO / "launch_scripts" / "calibration"
@@ -33,14 +33,14 @@ HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e300, 0.0, -0.0, -1.0,
 
 def _build(kind: str, port: str, options: dict):
     if kind == "rig":
-        from rollflap_ros.hardware.rig_emulator import RigEmulator
+        from rollflap_ros.emulators.rig import RigEmulator
         from rollflap_ros.model.params import ModelParams
         return RigEmulator(port=port, params=ModelParams(c_star=1.0), **options)
     if kind == "maestro":
-        from rollflap_ros.hardware.maestro_emulator import MaestroEmulator
+        from rollflap_ros.emulators.maestro import MaestroEmulator
         return MaestroEmulator(port=port, **options)
     if kind == "dynamixel":
-        from rollflap_ros.hardware.dynamixel_emulator import DynamixelEmulator
+        from rollflap_ros.emulators.dynamixel import DynamixelEmulator
         return DynamixelEmulator(port=port, ids=(1, 2), **options)
     raise ValueError(kind)
 
@@ -116,44 +116,18 @@ def _serve(conn, kind: str, port: str, options: dict) -> None:
         emu.stop()
 
 
-class DeviceProcess:
+class DeviceProcess(ChildDevice):
     """An emulated ``rig``, ``maestro`` or ``dynamixel`` device served on a pty (``port``, a stable symlink) from a
     child process."""
 
     def __init__(self, kind: str, port: str, **options) -> None:
+        super().__init__(_serve, kind, str(port), options, name=kind)
         self.kind, self.port = kind, str(port)
-        context = multiprocessing.get_context("spawn")
-        self._conn, child = context.Pipe()
-        self._proc = context.Process(target=_serve, args=(child, kind, self.port, options), daemon=True)
-        self._proc.start()  # not waited for here: the driver process can start meanwhile (see wait_ready)
-        self._pty_path: str | None = None
 
     def wait_ready(self, timeout: float = 60.0) -> "DeviceProcess":
-        """Wait until the device serves its port (generous: a cold start of the child imports numpy and the model)."""
-        if self._pty_path is None:
-            deadline = time.monotonic() + timeout
-            while not self._conn.poll(0.2):
-                if not self._proc.is_alive():
-                    raise RuntimeError(f"{self.kind} emulator process died at start (exit {self._proc.exitcode})")
-                if time.monotonic() > deadline:
-                    raise RuntimeError(f"{self.kind} emulator process did not start within {timeout} s")
-            ready, self._pty_path = self._conn.recv()
-            assert ready == "ready" and os.path.lexists(self.port)
+        super().wait_ready(timeout)
+        assert os.path.lexists(self.port), self.port
         return self
-
-    @property
-    def pty_path(self) -> str:
-        return self.wait_ready()._pty_path
-
-    def call(self, command: str, args=None):
-        self.wait_ready()
-        self._conn.send((command, args))
-        if not self._conn.poll(20.0):
-            raise RuntimeError(f"{self.kind} emulator process did not answer {command!r}")
-        answer = self._conn.recv()
-        if isinstance(answer, Exception):
-            raise answer
-        return answer
 
     def received(self) -> list:
         """rig: (arrival [s, CLOCK_MONOTONIC], host sample time [us], right [rad], left [rad]) per SETPOINT applied;
@@ -164,16 +138,6 @@ class DeviceProcess:
     def state(self) -> dict:
         return self.call("state")
 
-    def stop(self) -> None:
-        if self._proc.is_alive():
-            try:
-                self.call("stop")
-            except (RuntimeError, OSError, EOFError):
-                pass
-            self._proc.join(5.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(5.0)
 
 
 # ---- what a device received must satisfy ---------------------------------------------------------------------------

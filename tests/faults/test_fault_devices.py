@@ -69,9 +69,11 @@ def cut_and_check(client, dev, results, profiles, figures, *, cut, restore, comm
     problems = []
     fly_long(client, dev, profiles, command_id)
     cut()
+    # The emulator applies a cut under its lock before it answers: every setpoint logged from here on is one the
+    # device took after the fault (a driver that re-arms quickly may already stream within the pause below).
+    mark = len(dev.received())
     figures.add("faults_injected")
     client.wait(lambda: False, 0.5)
-    mark = len(dev.received())
     restore()
     if not client.wait(lambda: results_for(results, command_id), 10.0):
         problems.append(f"the stroke cut in mid-flight ({command_id}) got no StrokeResult")

@@ -129,6 +129,17 @@ def assert_unchanged(before: dict, after: dict) -> None:
     assert not changed, {k: (str(a)[:100], str(b)[:100]) for k, (a, b) in changed.items()}
 
 
+def conclude(abuse: ParameterAbuse, *, figures, process, before: dict) -> None:
+    """After a barrage: count it, and check the node is alive, every bad set was refused and no value changed."""
+    after = abuse.snapshot()
+    figures.add("parameter_sets_tried", abuse.tried)
+    figures.add("inputs_tried", abuse.tried)
+    figures.set("rejected_with_reason", abuse.rejected)
+    assert process.proc.poll() is None, process.output()[-3000:]
+    assert not abuse.problems, (len(abuse.problems), abuse.problems[:10])
+    assert_unchanged(before, after)
+
+
 def test_planner_refuses_every_hostile_parameter_and_keeps_every_value(planner, peer, figures):
     from rollflap_ros.planner_node import PLANNER_PARAMS
 
@@ -144,13 +155,7 @@ def test_planner_refuses_every_hostile_parameter_and_keeps_every_value(planner, 
                                                                                             math.nan))]))
     assert not atomic.result.successful and atomic.result.reason
     abuse.rejected += 1
-    after = abuse.snapshot()
-    figures.add("parameter_sets_tried", abuse.tried)
-    figures.add("inputs_tried", abuse.tried)
-    figures.set("rejected_with_reason", abuse.rejected)
-    assert process.proc.poll() is None, process.output()[-3000:]
-    assert not abuse.problems, (len(abuse.problems), abuse.problems[:10])
-    assert_unchanged(before, after)
+    conclude(abuse, figures=figures, process=process, before=before)
     answer = client.call(PlanRoll, "/plan_roll", PlanRoll.Request(command=RollCommand(id=5, roll_angle=0.2)))
     assert answer is not None and answer.profile.command_id == 5 and answer.profile.feasible, answer
     figures.add("faults_survived", abuse.tried)
@@ -220,13 +225,7 @@ def test_sim_refuses_every_hostile_parameter_and_start_up_only_changes(sim, peer
             abuse.problems.append(f"sim: {combination} accepted")
         else:
             abuse.rejected += 1
-    after = abuse.snapshot()
-    figures.add("parameter_sets_tried", abuse.tried)
-    figures.add("inputs_tried", abuse.tried)
-    figures.set("rejected_with_reason", abuse.rejected)
-    assert process.proc.poll() is None, process.output()[-3000:]
-    assert not abuse.problems, (len(abuse.problems), abuse.problems[:10])
-    assert_unchanged(before, after)
+    conclude(abuse, figures=figures, process=process, before=before)
     results = client.collect(StrokeResult, "/stroke_result", reliable())
     profiles = client.node.create_publisher(DownstrokeProfile, "/downstroke_profile", reliable())
     assert client.wait(lambda: profiles.get_subscription_count() > 0, 10.0)

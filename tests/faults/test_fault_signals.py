@@ -40,7 +40,9 @@ def test_each_node_exits_cleanly_on_sigint_sigint_twice_and_sigterm_and_the_driv
         started[(way, "sim")] = processes(node_args("sim_node", f"sim_{way}", "c_star:=1.0"), name=f"sim_{way}")
         rig = rigs[way]
         driver = driver_args(port=rig.port, backend="rig", baud=BAUD["rig"], calibration_file=str(CAL_DIR / "rig.yaml"),
-                             watchdog_timeout=0.2, settle_time=0.05, handshake_timeout=3.0)
+                             # Twelve processes share two cores here: a test publisher stalled past a short watchdog
+                             # would send the wings home by itself, and this test is about the signals.
+                             watchdog_timeout=1.0, settle_time=0.05, handshake_timeout=3.0)
         started[(way, "driver")] = processes(driver[:2] + ["-r", f"__node:=driver_{way}"] + driver[2:],
                                              name=f"driver_{way}")
     client = peer("signal_client")

@@ -8,14 +8,14 @@ from pathlib import Path
 import pytest
 import serial
 
+from rollflap_ros.emulators.dynamixel import DynamixelEmulator
+from rollflap_ros.emulators.maestro import MaestroEmulator
 from rollflap_ros.hardware import dynamixel
 from rollflap_ros.hardware.backend import DeviceTimeout
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.hardware.dynamixel_backend import DynamixelBackend
-from rollflap_ros.hardware.dynamixel_emulator import DynamixelEmulator
 from rollflap_ros.hardware.maestro import MaestroError, Op
 from rollflap_ros.hardware.maestro_backend import MaestroBackend
-from rollflap_ros.hardware.maestro_emulator import MaestroEmulator
 from rollflap_ros.hardware.serial_link import LinkState
 from tests.hardware.reference import wait_until
 
@@ -403,8 +403,8 @@ def test_a_bus_watchdog_the_servo_refuses_is_left_off():
 
 
 def test_rig_estop_survives_a_reconnect_on_the_device_too():
+    from rollflap_ros.emulators.rig import RigEmulator
     from rollflap_ros.hardware.rig_backend import RigBackend
-    from rollflap_ros.hardware.rig_emulator import RigEmulator
     from rollflap_ros.hardware.riglink import Status
 
     calibration = load_calibration(EXAMPLES / "rig.yaml")
@@ -443,3 +443,35 @@ def test_a_late_reply_in_flight_when_a_dynamixel_handshake_begins_is_not_taken_f
             backend.handshake()
         assert backend.model_numbers == {1: 1060, 2: 1060}
         backend.close()
+
+
+def test_rig_telemetry_is_timed_by_the_devices_clock_not_by_when_the_host_read_it():
+    """Frames every 2 ms of device time, read by a host that is late by 0.3-8 ms at random (and up to 30 ms in a
+    stall, in bursts): each frame's sample time is its device stamp on the host clock (offset of the fastest frame,
+    0.3 ms here), every frame is kept, in order."""
+    import random
+
+    from rollflap_ros.hardware import riglink
+    from rollflap_ros.hardware.rig_backend import RigBackend
+
+    now = [0.0]
+    backend = RigBackend(calibration=load_calibration(EXAMPLES / "rig.yaml"), clock=lambda: now[0])
+    rng = random.Random(5)
+    offset = 7.0  # host clock - device clock [s]
+    stamps, arrivals = [], []
+    for k in range(400):
+        device = 0.002 * k
+        delay = 0.0003 if k % 50 == 0 else rng.uniform(0.0003, 0.008) + (0.03 if 200 <= k < 205 else 0.0)
+        stamps.append(device)
+        arrivals.append(max(device + offset + delay, arrivals[-1] if arrivals else 0.0))  # a serial link is FIFO
+    for k, (device, arrival) in enumerate(zip(stamps, arrivals)):
+        now[0] = arrival
+        backend._handle_rx(riglink.encode_frame(message=riglink.Telemetry(
+            timestamp_us=round(device * 1e6), roll=0.001 * k, roll_rate=0.0, right=0.0, left=0.0,
+            status=riglink.Status.ARMED, setpoint_seq=0), seq=k))
+    frames = backend.take_telemetry()
+    assert [f.roll for f in frames] == pytest.approx([0.001 * k for k in range(400)])
+    assert backend.take_telemetry() == ()
+    for device, frame in list(zip(stamps, frames))[50:]:  # from the first fastest frame on
+        assert frame.sampled == pytest.approx(device + offset + 0.0003, abs=1e-6)
+        assert frame.stamp >= frame.sampled

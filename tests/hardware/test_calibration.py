@@ -6,7 +6,7 @@ import pytest
 import yaml
 from hypothesis import given, settings, strategies as st
 
-from rollflap_ros.hardware.calibration import SetpointLimiter, calibration_from_dict, load_calibration
+from rollflap_ros.hardware.calibration import calibration_from_dict, load_calibration
 
 # The installed example files are checked for validity only: they follow the package convention and may be re-tuned
 # for the real prototype. Everything that asserts numbers uses the fixtures, whose values are derived in their headers.
@@ -141,7 +141,7 @@ def test_only_a_small_regular_file_is_read(tmp_path):
 
 
 def limiter():
-    return SetpointLimiter(calibration=load_calibration(FIXTURES / "maestro.yaml"))
+    return load_calibration(FIXTURES / "maestro.yaml").limiter()
 
 
 def test_limiter_holds_on_nan_and_counts():
@@ -150,7 +150,10 @@ def test_limiter_holds_on_nan_and_counts():
     assert (out.right, out.left) == (0.05, 0.05) and not (out.nonfinite or out.angle_clamped or out.rate_limited)
     out = lim.limit(right=math.nan, left=math.inf, dt=0.01)
     assert (out.right, out.left) == (0.05, 0.05) and out.nonfinite
-    assert lim.nonfinite_count == 2
+    assert lim.nonfinite_count == 1  # one pair rejected (both of its angles bad): counted per pair
+    out = lim.limit(right=0.1, left=math.nan, dt=0.01)
+    assert (out.right, out.left) == (0.05, 0.05) and out.nonfinite  # one bad angle: both joints hold
+    assert lim.nonfinite_count == 2 and lim.angle_clamp_count == lim.rate_limit_count == 0
 
 
 def test_limiter_clamps_and_rate_limits():
@@ -161,7 +164,9 @@ def test_limiter_clamps_and_rate_limits():
     for _ in range(100):
         out = lim.limit(right=5.0, left=-5.0, dt=0.01)
     assert (out.right, out.left) == (1.0, -0.8)
-    assert lim.angle_clamp_count == 202 and lim.rate_limit_count >= 20
+    # Per pair: all 101 pairs clamped; rate-limited while the right wing (the longer way, 1.0 rad at 0.08 rad a step)
+    # was still on its way: 12 steps of 0.08 rad, then 0.04 rad.
+    assert lim.angle_clamp_count == 101 and lim.rate_limit_count == 12
 
 
 def test_a_stalled_stream_does_not_become_one_big_jump():

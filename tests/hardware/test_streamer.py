@@ -13,13 +13,13 @@ import math
 import numpy as np
 import pytest
 
+from rollflap_ros.domain.outcome import StrokeTicket
+from rollflap_ros.domain.stroke import Stroke
 from rollflap_ros.hardware.backend import ServoBackend, Telemetry
 from rollflap_ros.hardware.calibration import calibration_from_dict
 from rollflap_ros.hardware.serial_link import LinkState
-from rollflap_ros.hardware.stroke_player import Phase, StrokePlayer
 from rollflap_ros.hardware.streamer import SetpointStreamer
-from rollflap_ros.model.flight import StrokeTicket
-from rollflap_ros.model.stroke import Stroke
+from rollflap_ros.hardware.stroke_player import Phase, StrokePlayer
 
 TICK = 1.0 / 64  # s
 
@@ -173,7 +173,8 @@ def test_setpoint_counters_are_per_stroke_and_only_the_strokes_own_setpoints():
     for k, pair in enumerate([(math.nan, 0.0), (5.0, math.inf)]):
         streamer.stream(right=pair[0], left=pair[1], now=k * TICK)
         tick(streamer, clock, k)
-    assert (backend.limiter.nonfinite_count, backend.limiter.angle_clamp_count) == (2, 1)
+    # Per pair: both rejected (a NaN/inf angle), so the out-of-range 5.0 of the second is not counted as clamped.
+    assert (backend.limiter.nonfinite_count, backend.limiter.angle_clamp_count) == (2, 0)
     results, k = [], 2
     for command_id in (1, 2):  # one after the other, so that streamed pairs take over during each hold
         streamer.play(StrokeTicket(stroke=STROKE, command_id=command_id), now=clock.now)

@@ -5,9 +5,9 @@ import math
 
 import pytest
 
+from rollflap_ros.domain.outcome import StrokeTicket
+from rollflap_ros.domain.stroke import Stroke
 from rollflap_ros.hardware.stroke_player import Phase, StrokePlayer
-from rollflap_ros.model.flight import StrokeTicket
-from rollflap_ros.model.stroke import Stroke
 
 STROKE = Stroke(profile="triangular", sweep_right=1.0, sweep_left=1.5, peak_right=0.4, peak_left=0.6, duration=0.1)
 

@@ -1,36 +1,37 @@
 """Helpers for the driver and hardware-in-the-loop tests: an emulated rig in a process of its own, and a client
 that drives the ``driver`` lifecycle node over real DDS.
 
-Why the rig emulator runs in a child process: the emulator's physics advances in 1 ms device steps against wall
-time, and a setpoint that arrives late is a wing that stands still and then jumps. Sharing the test process's GIL
-with rclpy's executor and the collectors, setpoint arrival at the emulator jittered by p99 5 ms, max 24 ms (measured:
-``RigEmulator.setpoint_log``), which by itself put the flown roll 10-30 % off the prediction. In a process of its
-own the emulator sees the driver's stream as the real rig's microcontroller would.
+The rig emulator runs in a child process: its physics advances in 1 ms device steps against wall time, so a setpoint
+delayed by the test process's GIL is a wing that stands still and then jumps (docs/measurements.md). In a process of
+its own the emulator sees the driver's stream as the real rig's microcontroller would.
 
 The emulated rig's servos are the firmware's setpoint playout
-(:class:`~rollflap_ros.hardware.rig_emulator.StreamServo`, protocol v2): each setpoint is due 8 ms after the
+(:class:`~rollflap_ros.emulators.rig.StreamServo`, protocol v2): each setpoint is due 8 ms after the
 driver's timestamp mapped to the rig's clock (offset: the fastest frame of the last second) and the wing moves in a
 straight line between due setpoints, as the rig's firmware does (docs/rig-protocol.md). The tolerance the roll
-tests use comes from measurements: see tests/hil/test_hil_roll.py.
+tests use comes from measurements: see docs/measurements.md.
 """
 from __future__ import annotations
 
-import multiprocessing
 import os
 import time
 from dataclasses import dataclass
 
-from rollflap_ros.hardware.rig_emulator import RigEmulator
+from device_process import ChildDevice
+from rollflap_ros.emulators.rig import RigEmulator
 from rollflap_ros.model.params import ModelParams
 
 
-def _serve(conn, port: str, c_star: float, stroke_duration: float) -> None:
-    rig = RigEmulator(port=port, params=ModelParams(c_star=c_star), stroke_duration=stroke_duration)
+def _serve(conn, port: str, c_star: float, stroke_duration: float, i_star: float = 0.0,
+           roll_noise: float = 0.0, noise_seed: int = 0) -> None:
+    rig = RigEmulator(port=port, params=ModelParams(c_star=c_star, i_star=i_star), stroke_duration=stroke_duration)
+    if roll_noise > 0.0:
+        _add_encoder_noise(rig, stddev=roll_noise, seed=noise_seed)
     rig.start()
     conn.send(("ready", rig.pty_path))
     try:
         while True:
-            command = conn.recv()
+            command, _ = conn.recv()
             if command == "recentre":
                 rig.recentre()
                 conn.send(True)
@@ -56,26 +57,39 @@ def _serve(conn, port: str, c_star: float, stroke_duration: float) -> None:
         rig.stop()
 
 
-class RigProcess:
-    """:class:`RigEmulator` served from a child process at ``port`` (a symlink path), controlled over a pipe."""
+def _add_encoder_noise(rig: RigEmulator, *, stddev: float, seed: int) -> None:
+    """White Gaussian noise [rad] on the roll angle of every TELEMETRY the emulated rig sends (its roll encoder);
+    the physics, the roll rate and the wing angles are untouched."""
+    import dataclasses
+    import random
 
-    def __init__(self, port: str, *, c_star: float = 1.0, stroke_duration: float = 0.1) -> None:
+    from rollflap_ros.hardware import riglink
+
+    rng, send = random.Random(seed), rig._send
+
+    def noisy(message) -> None:
+        if isinstance(message, riglink.Telemetry):
+            message = dataclasses.replace(message, roll=message.roll + rng.gauss(0.0, stddev))
+        send(message)
+
+    rig._send = noisy
+
+
+class RigProcess(ChildDevice):
+    """:class:`RigEmulator` served from a child process at ``port`` (a symlink path), controlled over a pipe.
+
+    ``c_star``, ``i_star``: the emulated prototype's model; ``roll_noise``: white noise [rad] on its roll encoder's
+    reading (``noise_seed`` its seed)."""
+
+    def __init__(self, port: str, *, c_star: float = 1.0, stroke_duration: float = 0.1, i_star: float = 0.0,
+                 roll_noise: float = 0.0, noise_seed: int = 0) -> None:
+        super().__init__(_serve, port, c_star, stroke_duration, i_star, roll_noise, noise_seed, name="rig")
         self.port = port
-        context = multiprocessing.get_context("spawn")
-        self._conn, child = context.Pipe()
-        self._proc = context.Process(target=_serve, args=(child, port, c_star, stroke_duration),
-                                     daemon=True)
-        self._proc.start()
-        if not self._conn.poll(20.0):
-            raise RuntimeError("rig emulator process did not start")
-        kind, self.pty_path = self._conn.recv()
-        assert kind == "ready" and os.path.exists(port)
+        self.wait_ready(20.0)
+        assert os.path.exists(port)
 
     def _call(self, command: str):
-        self._conn.send(command)
-        if not self._conn.poll(10.0):
-            raise RuntimeError(f"rig emulator process did not answer {command!r}")
-        return self._conn.recv()
+        return self.call(command, timeout=10.0)
 
     def recentre(self) -> None:
         self._call("recentre")
@@ -86,7 +100,7 @@ class RigProcess:
 
     def playout(self) -> dict:
         """``log``: (device arrival, device due time) [s] of every SETPOINT; ``late``: per servo, how many came
-        after their due time (protocol v2 playout, :class:`~rollflap_ros.hardware.rig_emulator.StreamServo`)."""
+        after their due time (protocol v2 playout, :class:`~rollflap_ros.emulators.rig.StreamServo`)."""
         return self._call("playout")
 
     def state(self) -> dict:
@@ -96,16 +110,6 @@ class RigProcess:
         """Restart the device: unplug, power up, plug in again (the port's link stays where it was)."""
         self._call("replug")
 
-    def stop(self) -> None:
-        if self._proc.is_alive():
-            try:
-                self._call("stop")
-            except (RuntimeError, OSError, EOFError):
-                pass
-            self._proc.join(5.0)
-            if self._proc.is_alive():
-                self._proc.terminate()
-                self._proc.join(5.0)
 
 
 @dataclass

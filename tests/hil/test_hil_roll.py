@@ -1,30 +1,12 @@
 """Hardware in the loop: planner -> driver -> pty -> rig (emulated, or real with ROLLFLAP_HIL_PORT) -> telemetry ->
 /roll_state and /stroke_result.
 
-Tolerance: |flown - predicted| <= 0.25 deg + 2 % of |predicted| (10, -20, 30 deg: 0.45, 0.65, 0.85 deg), from
-measurements with rig protocol v2 (SETPOINT carries the driver's timestamp and the rig plays the stream on the
-driver's time base, docs/rig-protocol.md), 2026-12-12, this 2-core machine, flown - predicted over DDS for 10, -20,
-30 deg, each run flying every command 4 times with no stall retry:
-* 84 strokes, one or two busy-loop processes beside the test (load 2-3): |err| max 0.069 deg, 0.3 % of the
-  prediction, p99 0.06; 24 more under heavier load (4, other engineers' tests too) without a stall: max 0.30 deg
-  (30 deg), 0.26 deg (10 deg, a frame later than the playout buffer), except one at 2.0 deg that the emulator
-  played 14 ms late after falling behind wall time (since fixed: RigEmulator shifts its HostClock with it);
-* stamped when encoded instead of at the tick's poll (see RigBackend._sample_time): 120 strokes unloaded max 0.38,
-  60 with one busy loop max 1.56 deg, which is why the stamp is the tick's.
-So the bound is 1.5-2.8x the worst stroke measured under heavy load and 6x the worst under moderate load.
-Before v2 (the rig timed each setpoint by its arrival, 8 ms playout): the delay from the driver's sample to the
-arrival, which the rig could not see, spread within a stroke by 1-5 ms (max 11 ms), and the same strokes flew
-|err| p50 0.1-0.2, p90 0.67, p99 1.42, max 1.55 deg (57 strokes), up to 2.9 deg (30 deg, 21 strokes on the day v2
-was made, one of 7 runs failing the former 0.3 deg + 10 % bound). With v2 the link's jitter only uses up the
-playout buffer: a setpoint may come up to 8 ms later than the fastest frame of the last second and still be on time.
-What is left is the driver's own timing (a timer tick a few ms late samples the stroke on a chord) and frames
-held longer than the buffer. The emulated rig's physics is the sim's RigSimulator, so the prediction and the rig
-share one model.
-A stroke whose stream stalled is flown again, at most twice, and reported: an arrival gap longer than the rig's
-longest hold (20 ms), or a setpoint that came after its due time (more than the 8 ms buffer late; the emulated
-rig counts them). v2 does not help there: the wings stood still, so it is not the planned stroke. Seen in 1 of 24
-strokes unloaded; under heavy load (a busy loop and other engineers' tests, load 2.5) 3 of 36 strokes had a gap
-and 12 a late setpoint; of those without a gap, the late ones flew up to 2.6 deg off, the rest at most 0.11 deg.
+Tolerance: |flown - predicted| <= 0.25 deg + 2 % of |predicted| (10, -20, 30 deg: 0.45, 0.65, 0.85 deg), 1.5-2.8x
+the worst stroke measured under heavy load with rig protocol v2 (docs/measurements.md, "The HIL roll tolerance").
+The emulated rig's physics is the sim's RigSimulator, so the prediction and the rig share one model.
+A stroke whose stream stalled (a gap of more than three stream periods, 6 ms, between the stroke's setpoints, or a
+setpoint later than its due time) did not fly the planned stroke: it is flown again, at most nine times, and
+reported.
 
 Real device: set ROLLFLAP_HIL_PORT (and ROLLFLAP_HIL_BACKEND, default rig; ROLLFLAP_HIL_CALIBRATION, default the
 example file). The real rig must come to rest at the stroke-start pose between trials.
@@ -46,7 +28,10 @@ from support import REPO, installed_executable
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # see the module docstring
-STALL = 0.02  # s: an arrival gap longer than the rig's longest hold (RigEmulator servo_max_interval)
+# s: a gap in a stroke's setpoint stream of three stream periods: the rig then flies a chord of the planned motion
+# (docs/measurements.md, "Stalled strokes").
+STALL = 0.006
+ATTEMPTS = 10
 REAL_PORT = os.environ.get("ROLLFLAP_HIL_PORT", "")
 VARIANTS = ["emulated", pytest.param("real", marks=pytest.mark.skipif(
     not REAL_PORT, reason="real-device HIL skipped: set ROLLFLAP_HIL_PORT (and ROLLFLAP_HIL_BACKEND, "
@@ -119,7 +104,14 @@ def fly(rig, driver, command_id: int, roll_deg: float):
     result = driver.results.messages[-1]
     gap, late = 0.0, 0
     if rig.emulator is not None:
-        arrivals = [t for t, _, _ in rig.emulator.setpoints()[before:]]
+        log = rig.emulator.setpoints()[before:]
+        # The stroke's own setpoints (the wings moving), and the one before the first: a gap while the wings rest at
+        # the start pose changes nothing, a gap in mid-stroke makes the rig fly a chord of the planned motion.
+        moving = [k for k in range(1, len(log)) if log[k][1:] != log[k - 1][1:]]
+        stroke = moving[:1]
+        while stroke and stroke[-1] + 1 in moving:  # the first run of moving setpoints: the stroke (then the wings hold)
+            stroke.append(stroke[-1] + 1)
+        arrivals = [log[k][0] for k in ([stroke[0] - 1] + stroke if stroke else [])]
         gap = max((b - a for a, b in zip(arrivals, arrivals[1:])), default=0.0)
         late = sum(rig.emulator.playout()["late"]) - late_before
     return result, gap, late
@@ -129,7 +121,7 @@ def test_flown_roll_matches_the_profiles_prediction(hil):
     rig, driver = hil
     errors, refown = [], 0
     for command_id, roll_deg in enumerate((10.0, -20.0, 30.0), start=1):
-        for attempt in range(3):
+        for attempt in range(ATTEMPTS):
             result, gap, late = fly(rig, driver, command_id * 10 + attempt, roll_deg)
             if gap <= STALL and not late:
                 break

@@ -25,7 +25,7 @@ from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from rollflap_ros.msg import RollCommand, StrokeResult  # noqa: E402
-from rollflap_ros.node_process import NodeProcess, package_prefix  # noqa: E402
+from rollflap_ros.harness.node_process import NodeProcess, package_prefix  # noqa: E402
 from support import REPO, Collector, spin_until  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
@@ -142,7 +142,10 @@ def test_hil_launch_flies_a_command_through_the_driver_and_an_emulated_device(ro
     result = fly_one(ros_context)
     assert result.status == "flown" and result.servo_model == "hardware", launched.output()
     if backend == "rig":  # the servo-only emulators have no roll encoder
-        assert abs(result.flown_roll - result.predicted_roll) <= math.radians(0.25) + 0.02 * abs(result.predicted_roll)
+        # The roll came from the emulated rig's encoder through the driver. How exactly a stroke is flown is
+        # tests/hil/test_hil_roll.py's question (it flies again a stroke whose stream the host stalled); one stroke
+        # here only shows the chain is the right one: the right sign and size.
+        assert abs(result.flown_roll - result.predicted_roll) <= 0.25 * abs(result.predicted_roll), result
 
 
 if __name__ == "__main__":

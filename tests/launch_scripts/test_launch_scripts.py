@@ -15,7 +15,7 @@ import yaml
 
 from rollflap_ros.hardware.calibration import BACKENDS, load_calibration
 from rollflap_ros.messages import ROLL_JOINT, WING_JOINTS
-from rollflap_ros.node_process import package_prefix
+from rollflap_ros.harness.node_process import package_prefix
 from support import REPO
 
 LAUNCH = REPO / "launch_scripts"
@@ -30,6 +30,7 @@ JAZZY_API = {
     "launch.actions": {"DeclareLaunchArgument", "EmitEvent", "ExecuteProcess", "GroupAction", "IncludeLaunchDescription",
                        "LogInfo", "OpaqueFunction", "RegisterEventHandler", "TimerAction"},
     "launch.conditions": {"IfCondition", "UnlessCondition"},
+    "launch.event_handlers": {"OnProcessIO"},
     "launch.events": {"matches_action"},
     "launch.launch_description_sources": {"PythonLaunchDescriptionSource"},
     "launch.substitutions": {"EqualsSubstitution", "FindExecutable", "LaunchConfiguration", "NotEqualsSubstitution",

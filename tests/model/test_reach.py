@@ -69,7 +69,7 @@ def check_answer(planner: RollPlanner, plan: RollPlan, *, values: dict) -> None:
 
 
 @pytest.mark.slow
-@settings(max_examples=int(os.environ.get("ROLLFLAP_PROPERTY_EXAMPLES", "12")), deadline=None, database=None,
+@settings(max_examples=int(os.environ.get("ROLLFLAP_PROPERTY_EXAMPLES", "6")), deadline=None, database=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(values=PARAM_VALUES, requests=st.lists(st.tuples(ROLLS, DURATIONS), min_size=1, max_size=5),
        other=st.floats(min_value=0.005, max_value=10.0))

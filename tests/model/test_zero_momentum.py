@@ -17,7 +17,7 @@ SWEEPS = np.array([(60, 120), (20, 140), (100, 160), (80, 90), (150, 60), (0, 30
      ("left_fixed", ModelParams(1.0), "triangular"), ("right_fixed", ModelParams(0.5, 0.1, 3.0), "smooth")],
 )
 def test_batch_matches_brentq_on_the_adaptive_reference(rule, params, profile):
-    sweeps = SWEEPS[[0, 1, 2, 4]]
+    sweeps = SWEEPS[[0, 1, 4]]  # both signs of the roll and a near-limit sweep: each reference is a costly brentq
     fast = solve_peak_times(params=params, profile=profile, sweep_right=sweeps[:, 0], sweep_left=sweeps[:, 1],
                             rule=rule, peak_min=0.05)
     assert rule in RULES

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rollflap_ros.model.stroke import Stroke
+from rollflap_ros.domain.stroke import Stroke
 
 
 def test_the_wings_go_from_rest_at_zero_to_rest_at_their_sweeps_and_rates_are_derivatives():

@@ -1,18 +1,21 @@
 """Stepping simulator of the physical roll rig in seconds: the one source of truth for the sim node and the emulator.
 
-It integrates the same momentum formulation as :mod:`.dynamics` in physical time. By the degree-2 homogeneity of the
-torque (see :mod:`.aero`), Ω̇ = C* (τ*(ψ̇ + q̇_r, u) + τ*(ψ̇ − q̇_l, u)) holds with every rate in 1/s and
-u = V∞/s̄ = U / t_f.
+It integrates the same momentum formulation as :mod:`rollflap_ros.model.dynamics` in physical time. By the degree-2
+homogeneity of the torque (see :mod:`rollflap_ros.model.aero`), Ω̇ = C* (τ*(ψ̇ + q̇_r, u) + τ*(ψ̇ − q̇_l, u)) holds
+with every rate in 1/s and u = V∞/s̄ = U / t_f. Build one per model and stroke duration, then call
+:meth:`RigSimulator.step` once per physics tick with the wings' angles and rates
+(:class:`rollflap_ros.sim.flight.RigFlight` does so for whole strokes).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from .aero import wing_torque_scalar
-from .dynamics import rk4_momentum_step
-from .params import ModelParams
+from rollflap_ros.model import checks
+from rollflap_ros.model.aero import wing_torque_scalar
+from rollflap_ros.model.dynamics import rk4_momentum_step
+from rollflap_ros.model.params import ModelParams
+
 
 @dataclass(frozen=True)
 class RigState:
@@ -56,12 +59,10 @@ class RigSimulator:
     """
 
     def __init__(self, *, params: ModelParams, stroke_duration: float) -> None:
-        if not (math.isfinite(stroke_duration) and stroke_duration > 0.0):
-            raise ValueError(f"stroke_duration must be finite and > 0 s, got {stroke_duration!r}")
+        checks.positive("stroke_duration", stroke_duration, unit="s")
         self._params = params
         self._u = params.u_star / stroke_duration
-        if not (math.isfinite(self._u) and self._u >= 0.0):
-            raise ValueError(f"u = u_star / stroke_duration must be finite and >= 0 1/s, got {self._u!r}")
+        checks.non_negative("u = u_star / stroke_duration", self._u, unit="1/s")
         self._c = float(params.c_star)
         self._i = float(params.i_star)
         self._den = 1.0 + 2.0 * self._i
@@ -99,8 +100,7 @@ class RigSimulator:
         RigState
             The new state.
         """
-        if not (math.isfinite(dt) and dt > 0.0):
-            raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+        checks.positive("dt", dt, unit="s")
         s = self._state
         wing_rate_right, wing_rate_left = float(wing_rate_right), float(wing_rate_left)
         derivs = self._derivs

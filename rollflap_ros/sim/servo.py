@@ -5,10 +5,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-
-def _check_dt(dt: float) -> None:
-    if not (math.isfinite(dt) and dt > 0.0):
-        raise ValueError(f"dt must be finite and > 0 s, got {dt!r}")
+from rollflap_ros.model import checks
 
 
 class IdealServo:
@@ -16,7 +13,7 @@ class IdealServo:
 
     Its rate is the setpoint's own rate when the caller knows it (a planned stroke), else the finite difference of
     the setpoints. The difference is the mean rate over the step, half a step behind the end-of-step rate that
-    :meth:`RigSimulator.step <rollflap_ros.model.rig.RigSimulator.step>` expects, which costs first-order accuracy.
+    :meth:`RigSimulator.step <rollflap_ros.sim.rig.RigSimulator.step>` expects, which costs first-order accuracy.
     """
 
     def __init__(self) -> None:
@@ -31,7 +28,7 @@ class IdealServo:
 
         Returns (angle rad, rate rad/s) at the end of the step.
         """
-        _check_dt(dt)
+        checks.positive("dt", dt, unit="s")
         rate = (setpoint - self._angle) / dt if setpoint_rate is None else float(setpoint_rate)
         self._angle = float(setpoint)
         return self._angle, rate
@@ -53,11 +50,10 @@ class LagServo:
     """
 
     def __init__(self, *, time_constant: float, max_speed: float, max_accel: float, dead_time: float = 0.0) -> None:
-        for name, value, positive in (("time_constant", time_constant, False), ("max_speed", max_speed, True),
-                                      ("max_accel", max_accel, True), ("dead_time", dead_time, False)):
-            if math.isnan(value) or value < 0.0 or (positive and value == 0.0) or (
-                    not positive and math.isinf(value)):
-                raise ValueError(f"{name} must be {'> 0' if positive else 'finite and >= 0'}, got {value!r}")
+        checks.non_negative("time_constant", time_constant, unit="s")
+        checks.positive("max_speed", max_speed, unit="rad/s", allow_inf=True)
+        checks.positive("max_accel", max_accel, unit="rad/s^2", allow_inf=True)
+        checks.non_negative("dead_time", dead_time, unit="s")
         self.time_constant = float(time_constant)
         self.max_speed = float(max_speed)
         self.max_accel = float(max_accel)
@@ -84,7 +80,7 @@ class LagServo:
         ``setpoint_rate`` is accepted for interchangeability with :class:`IdealServo` and ignored: a lagging servo
         tracks the angle it is sent, as a position-controlled hobby servo does.
         """
-        _check_dt(dt)
+        checks.positive("dt", dt, unit="s")
         self._time += dt
         error = self._delayed(setpoint) - self._angle
         wanted = error / max(self.time_constant, dt)

@@ -1,19 +1,17 @@
-"""One planned down-stroke of both wings in physical time: what the sim, the driver and the emulator fly."""
+"""One planned down-stroke of both wings in physical time: what the sim, the driver and the emulator fly.
+
+Build a :class:`Stroke` from a plan (it refuses any field out of its range, naming the field) and ask it for both
+wings' angles and rates at any times with :meth:`Stroke.wings`. Its ranges, ``STROKE_DURATION_RANGE`` and
+``MAX_SWEEP``, are the planner's too and live with the kinematics (:mod:`rollflap_ros.model.kinematics`).
+"""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import validate_profile, wing_motion
-
-# Stroke durations t_f [s] that any part of the package plans or flies: the planner answers a request outside this
-# range infeasible, and the rigs (sim, driver, emulator) refuse a profile outside it. A 1e9 s stroke would need
-# 5e11 trajectory points; a 1e-9 s one wing speeds of 1e9 rad/s.
-STROKE_DURATION_RANGE = (0.005, 10.0)
-# Largest sweep of either wing [rad]: half a turn, what the planner's max_sweep allows at most.
-MAX_SWEEP = math.pi
+from rollflap_ros.model import checks
+from rollflap_ros.model.kinematics import MAX_SWEEP, STROKE_DURATION_RANGE, validate_profile, wing_motion
 
 
 @dataclass(frozen=True)
@@ -47,16 +45,10 @@ class Stroke:
     def __post_init__(self) -> None:
         validate_profile(self.profile)
         for name in ("sweep_right", "sweep_left"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and 0.0 <= value <= MAX_SWEEP):
-                raise ValueError(f"{name} must be within [0, {MAX_SWEEP:.6f}] rad, got {value!r}")
+            checks.within(name, getattr(self, name), 0.0, MAX_SWEEP, unit="rad")
         for name in ("peak_right", "peak_left"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        shortest, longest = STROKE_DURATION_RANGE
-        if not (math.isfinite(self.duration) and shortest <= self.duration <= longest):
-            raise ValueError(f"stroke duration must be within [{shortest:g}, {longest:g}] s, got {self.duration!r}")
+            checks.fraction(name, getattr(self, name))
+        checks.within("stroke duration", self.duration, *STROKE_DURATION_RANGE, unit="s")
         object.__setattr__(self, "_sweeps", np.array([self.sweep_right, self.sweep_left]))
         object.__setattr__(self, "_peaks", np.array([self.peak_right, self.peak_left]))
 
@@ -64,7 +56,8 @@ class Stroke:
     def kinks(self) -> tuple[float, ...]:
         """Times [s] inside the stroke where a wing's acceleration jumps (its peak-speed times), sorted.
 
-        A fixed-step integrator that steps across one of these loses its order; :class:`RigFlight` steps onto them.
+        A fixed-step integrator that steps across one of these loses its order;
+        :class:`rollflap_ros.sim.flight.RigFlight` steps onto them.
         """
         times = {p * self.duration for p in (self.peak_right, self.peak_left) if 0.0 < p < 1.0}
         return tuple(sorted(times))

@@ -8,7 +8,7 @@ import pytest
 from rollflap_ros.model.dynamics import simulate
 from rollflap_ros.model.kinematics import wing_motion
 from rollflap_ros.model.params import ModelParams
-from rollflap_ros.model.rig import RigSimulator
+from rollflap_ros.sim.rig import RigSimulator
 
 DEG = np.pi / 180
 
@@ -51,9 +51,8 @@ def test_reset_and_bad_input():
 
 # --- the scalar (math-module) torque of the rig's step against aero.wing_torque, and the step against numpy's path
 
-from rollflap_ros.model.aero import wing_torque  # noqa: E402
-from rollflap_ros.model.dynamics import momentum_rate, roll_rate_from_momentum  # noqa: E402
-from rollflap_ros.model.aero import wing_torque_scalar  # noqa: E402
+from rollflap_ros.harness.baselines import NumpyRigSimulator  # noqa: E402
+from rollflap_ros.model.aero import wing_torque, wing_torque_scalar  # noqa: E402
 
 
 def test_the_scalar_torque_is_aero_wing_torque_over_a_grid_including_small_ratios_and_u_zero():
@@ -76,20 +75,9 @@ def test_the_scalar_torque_is_aero_wing_torque_over_a_grid_including_small_ratio
     assert wing_torque_scalar(w=math.inf, u=1.0) == float(wing_torque(w=math.inf, u=1.0)) == -math.inf
 
 
-class _NumpyDerivsRig(RigSimulator):
-    """The rig with the numpy right-hand side it had before the scalar path (dynamics.py's functions)."""
-
-    def _derivs(self, momentum, rate_r, rate_l):
-        roll_rate = float(roll_rate_from_momentum(momentum=momentum, i_star=self._params.i_star,
-                                                  wing_rate_right=rate_r, wing_rate_left=rate_l))
-        accel = float(momentum_rate(c_star=self._params.c_star, u=self._u, roll_rate=roll_rate,
-                                    wing_rate_right=rate_r, wing_rate_left=rate_l))
-        return roll_rate, accel
-
-
 @pytest.mark.parametrize("params", [ModelParams(1.0), ModelParams(3.0, 0.4, 2.0), ModelParams(0.5, 0.1, 40.0)])
 def test_the_scalar_step_follows_the_numpy_right_hand_side(params):
-    fast, reference = (cls(params=params, stroke_duration=0.1) for cls in (RigSimulator, _NumpyDerivsRig))
+    fast, reference = (cls(params=params, stroke_duration=0.1) for cls in (RigSimulator, NumpyRigSimulator))
     for t in np.linspace(0, 1, 101)[1:]:
         qr, vr, _ = wing_motion(profile="smooth", sweep=70 * DEG, peak=0.62, tau=t)
         ql, vl, _ = wing_motion(profile="smooth", sweep=130 * DEG, peak=0.33, tau=t)

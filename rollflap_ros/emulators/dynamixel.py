@@ -12,11 +12,11 @@ import argparse
 import struct
 from typing import Sequence
 
+from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import dynamixel
 from rollflap_ros.hardware.dynamixel import (ADDR_BUS_WATCHDOG, ADDR_GOAL_POSITION, ADDR_PRESENT_POSITION,
                                              ADDR_TORQUE_ENABLE, BROADCAST_ID, BUS_WATCHDOG_ERROR, BUS_WATCHDOG_MAX,
                                              BUS_WATCHDOG_UNIT, ERROR_DATA_RANGE, Instruction, PacketReader)
-from rollflap_ros.hardware.pty_device import PtyDevice, common_arguments, run_from_command_line
 
 __all__ = ["DynamixelEmulator", "main"]
 
@@ -36,7 +36,7 @@ class DynamixelEmulator(PtyDevice):
     max_speed_units
         Slew of the present position toward the goal, units/s (0 = instant).
     **kwargs
-        :class:`~rollflap_ros.hardware.pty_device.PtyDevice` parameters.
+        :class:`~rollflap_ros.emulators.pty_device.PtyDevice` parameters.
 
     Attributes
     ----------
@@ -168,10 +168,9 @@ def build(args: argparse.Namespace) -> DynamixelEmulator:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m rollflap_ros.hardware.dynamixel_emulator``: serve emulated Dynamixel servos."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    add_arguments(parser)
-    run_from_command_line(device=build(parser.parse_args(argv)), argv_description="Dynamixel emulator")
+    """``python -m rollflap_ros.emulators.dynamixel``: serve emulated Dynamixel servos."""
+    run_from_command_line(argv=argv, description=__doc__, add_arguments=add_arguments, build=build,
+                          argv_description="Dynamixel emulator")
 
 
 if __name__ == "__main__":

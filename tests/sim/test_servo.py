@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from rollflap_ros.model.servo import IdealServo, LagServo
+from rollflap_ros.sim.servo import IdealServo, LagServo
 
 
 def test_ideal_servo_follows_exactly():

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import Sequence
 
+from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import maestro
 from rollflap_ros.hardware.maestro import CommandParser, MaestroError, Op
-from rollflap_ros.hardware.pty_device import PtyDevice, common_arguments, run_from_command_line
 
 __all__ = ["MaestroEmulator", "main"]
 
@@ -29,7 +29,7 @@ class MaestroEmulator(PtyDevice):
     home
         Home target per channel, quarter-us (0 = "off", the Maestro's default).
     **kwargs
-        :class:`~rollflap_ros.hardware.pty_device.PtyDevice` parameters.
+        :class:`~rollflap_ros.emulators.pty_device.PtyDevice` parameters.
 
     Attributes
     ----------
@@ -107,11 +107,9 @@ class MaestroEmulator(PtyDevice):
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m rollflap_ros.hardware.maestro_emulator``: serve an emulated Maestro."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    run_from_command_line(device=build(args), argv_description="Maestro emulator")
+    """``python -m rollflap_ros.emulators.maestro``: serve an emulated Maestro."""
+    run_from_command_line(argv=argv, description=__doc__, add_arguments=add_arguments, build=build,
+                          argv_description="Maestro emulator")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -18,6 +18,7 @@ import tempfile
 import threading
 import time
 import tty
+from typing import Callable, Sequence
 
 __all__ = ["PtyDevice", "run_from_command_line"]
 
@@ -176,8 +177,15 @@ class PtyDevice(abc.ABC):
         """Reset the device state on replug."""
 
 
-def run_from_command_line(*, device: PtyDevice, argv_description: str) -> None:
-    """Serve ``device`` until Ctrl-C, printing the path the host should open."""
+def run_from_command_line(*, argv: Sequence[str] | None, description: str,
+                          add_arguments: Callable[[argparse.ArgumentParser], None],
+                          build: Callable[[argparse.Namespace], PtyDevice], argv_description: str) -> None:
+    """An emulator's ``main()``: parse ``argv`` with the options ``add_arguments`` adds (``description`` is the
+    ``--help`` text), ``build`` the device from them and serve it until Ctrl-C, printing the path the host should
+    open."""
+    parser = argparse.ArgumentParser(description=description)
+    add_arguments(parser)
+    device = build(parser.parse_args(argv))
     device.start()
     print(f"{argv_description} serving on {device.port} (pty {device.pty_path}); Ctrl-C to stop", flush=True)
     try:

@@ -1,7 +1,14 @@
 """Flying strokes and streamed wing setpoints on the simulated rig: scheduling, servos, limits, per-stroke results.
 
-The sim node calls :meth:`RigFlight.tick` at its physics rate; the rig emulator can do the same. Everything that a
-stroke does to the rig is decided here, so that both fly the same thing through the same model.
+Build a :class:`RigFlight` from a :class:`~rollflap_ros.sim.rig.RigSimulator`, two servo models
+(:mod:`rollflap_ros.sim.servo`) and the wings' :class:`~rollflap_ros.domain.limits.JointLimits`; hand it strokes with
+:meth:`RigFlight.queue` or setpoints with :meth:`RigFlight.stream`, and call :meth:`RigFlight.tick` at the physics
+rate (the sim node does). Everything that a stroke does to the simulated rig is decided here.
+
+Every setpoint, from a stroke or streamed, passes the one limit check both rigs share
+(:class:`rollflap_ros.domain.limits.SetpointLimiter`, :attr:`RigFlight.limiter`): a pair with a NaN/inf angle is
+rejected (both wings hold their last good angle), an out-of-range one clamped, each counted once per pair. The sim's
+check has no speed limit: how fast the wings follow is the servo model's (``LagServo.max_speed``).
 
 Trial semantics: each stroke is one trial from rest. When a stroke starts, the rig is returned to its start pose
 (roll 0, wings at their stroke-start position, all at rest), as the real rig is re-centred between trials; the flown
@@ -27,9 +34,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .rig import RigSimulator
-from .servo import IdealServo
-from .stroke import Stroke
+from rollflap_ros.domain.limits import JointLimits, SetpointLimiter
+from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, SUPERSEDED, StrokeOutcome, StrokeTicket
+from rollflap_ros.model import checks
+from rollflap_ros.sim.rig import RigSimulator
+from rollflap_ros.sim.servo import IdealServo
 
 # A stroke's sub-step schedule is sampled this many physics ticks at a time [ticks]: bounded memory whatever the
 # stroke's duration and the physics rate (a 10 s stroke at 100 kHz is 1e6 ticks), one vectorised kinematics call per
@@ -37,67 +46,17 @@ from .stroke import Stroke
 SCHEDULE_CHUNK = 1000
 
 
-@dataclass(frozen=True)
-class StrokeTicket:
-    """A stroke to fly and what the planner said about it."""
-
-    stroke: Stroke
-    command_id: int = 0
-    requested_roll: float = math.nan
-    predicted_roll: float = math.nan
-
-
-# What became of a stroke (StrokeResult.status): ran to its end, cut short, never started, replaced in the queue.
-FLOWN, INTERRUPTED, REFUSED, SUPERSEDED = "flown", "interrupted", "refused", "superseded"
-
-
-@dataclass(frozen=True)
-class StrokeOutcome:
-    """What one stroke achieved; angles in rad from the stroke start, rates in rad/s.
-
-    ``status`` is one of FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, with ``reason`` saying why when not FLOWN.
-    """
-
-    ticket: StrokeTicket
-    flown_roll: float
-    final_roll_rate: float
-    max_wing_tracking_error: float
-    setpoints_rejected: int
-    setpoints_clamped: int
-    setpoints_rate_limited: int = 0
-    status: str = FLOWN
-    reason: str = ""
-
-    @classmethod
-    def not_flown(cls, *, ticket: StrokeTicket, status: str, reason: str) -> "StrokeOutcome":
-        """The outcome of a stroke that never started (REFUSED, SUPERSEDED): NaN roll, no setpoints."""
-        return cls(ticket=ticket, flown_roll=math.nan, final_roll_rate=math.nan, max_wing_tracking_error=math.nan,
-                   setpoints_rejected=0, setpoints_clamped=0, status=status, reason=reason)
-
-    @property
-    def roll_error(self) -> float:
-        """Flown minus predicted roll [rad]."""
-        return self.flown_roll - self.ticket.predicted_roll
-
-
-@dataclass
-class SetpointCounters:
-    """Bad setpoints seen: NaN/inf ones rejected (the last good one held), out-of-range ones clamped."""
-
-    rejected: int = 0
-    clamped: int = 0
-
-
-@dataclass(frozen=True)
-class WingLimits:
-    """Joint angle range of each wing [rad], down-stroke positive from the stroke-start position."""
-
-    low: float
-    high: float
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
-            raise ValueError(f"wing limits must be finite with low < high, got [{self.low}, {self.high}]")
+def _limiter(limits: JointLimits, counted: SetpointLimiter | None = None) -> SetpointLimiter:
+    """The limit check for both wings with ``limits`` (no speed limit), at the start pose; it carries on the counts
+    of ``counted``, if given."""
+    if limits.max_speed is not None:
+        raise ValueError("RigFlight: the sim's wing limits have no speed limit (the servo model has one)")
+    limiter = SetpointLimiter(joints=(limits, limits), safe_pose=(0.0, 0.0))
+    if counted is not None:
+        limiter.nonfinite_count = counted.nonfinite_count
+        limiter.angle_clamp_count = counted.angle_clamp_count
+        limiter.rate_limit_count = counted.rate_limit_count
+    return limiter
 
 
 @dataclass
@@ -110,27 +69,34 @@ class RigFlight:
         Body roll dynamics in seconds.
     servo_right, servo_left
         Servo models with ``update(*, setpoint, dt, setpoint_rate) -> (angle, rate)`` and ``reset(angle=0.0)``.
-    limits : WingLimits
-        Every setpoint, from a stroke or streamed, is checked against these before it reaches a servo.
+    limits : JointLimits
+        Angle range of each wing [rad] (down-stroke positive from the stroke-start position; the start pose, 0, inside
+        it; no ``max_speed``). Every setpoint, from a stroke or streamed, passes :attr:`limiter` with these before it
+        reaches a servo.
     max_queued : int or None
         Most strokes that may wait behind the flying one (>= 1); None for no bound. A stroke queued beyond it
         supersedes the oldest waiting one.
+
+    Attributes
+    ----------
+    limiter : SetpointLimiter
+        The limit check; its ``nonfinite_count``, ``angle_clamp_count``, ``rate_limit_count`` are the setpoint pairs
+        rejected, clamped, rate-limited (never, here) so far.
     """
 
     rig: RigSimulator
     servo_right: object
     servo_left: object
-    limits: WingLimits
+    limits: JointLimits
     max_queued: int | None = None
-    counters: SetpointCounters = field(default_factory=SetpointCounters)
+    limiter: SetpointLimiter = field(init=False)
     _queue: deque = field(default_factory=deque)
     _active: StrokeTicket | None = None
     _elapsed: float = 0.0
     _streamed: tuple[float, float] | None = None
-    _held: tuple[float, float] = (0.0, 0.0)
     _wings: tuple[float, float] = (0.0, 0.0)
     _max_error: float = 0.0
-    _counts_at_start: tuple[int, int] = (0, 0)
+    _counts_at_start: tuple[int, int, int] = (0, 0, 0)
     _schedule: deque = field(default_factory=deque)
     _schedule_dt: float = math.nan
     _schedule_origin: float = 0.0  # the schedule's ticks end at origin + k dt, k = 1 … _schedule_ticks
@@ -142,6 +108,7 @@ class RigFlight:
         if self.max_queued is not None and not (
                 isinstance(self.max_queued, int) and not isinstance(self.max_queued, bool) and self.max_queued >= 1):
             raise ValueError(f"max_queued must be an int >= 1 or None, got {self.max_queued!r}")
+        self.limiter = _limiter(self.limits)
 
     @property
     def _ideal_servos(self) -> bool:
@@ -174,7 +141,8 @@ class RigFlight:
     def stream(self, *, right: float, left: float) -> None:
         """Hold these wing setpoints [rad] from the next tick on (ignored while a stroke is flying).
 
-        They pass the limit check once, here: a NaN pair is rejected, an out-of-range one clamped.
+        They pass the limit check once, here: a pair with a NaN/inf angle is rejected (both wings hold their last good
+        angle), an out-of-range one clamped.
         """
         self._streamed = self._checked((right, left))
 
@@ -212,7 +180,7 @@ class RigFlight:
         self._return_to_start()
         return outcomes
 
-    def reconfigure(self, *, rig: RigSimulator, servo_right: object, servo_left: object, limits: WingLimits,
+    def reconfigure(self, *, rig: RigSimulator, servo_right: object, servo_left: object, limits: JointLimits,
                     reason: str = "reconfigured") -> StrokeOutcome | None:
         """Fly from now on with another rig model, servos and wing limits; the rig is put at rest in its start pose.
 
@@ -226,7 +194,9 @@ class RigFlight:
             None if none was.
         """
         outcome = None if self._active is None else self._interrupted(reason=reason)
+        limiter = _limiter(limits, counted=self.limiter)
         self.rig, self.servo_right, self.servo_left, self.limits = rig, servo_right, servo_left, limits
+        self.limiter = limiter
         self._active = None
         self._streamed = None
         self._return_to_start()
@@ -241,7 +211,7 @@ class RigFlight:
         if self._active is None and self._queue:
             self._start(self._queue.popleft())
         if self._active is None:
-            target = self._streamed if self._streamed is not None else self._held
+            target = self._streamed if self._streamed is not None else self.limiter.last
             self._advance(dt=dt, target=target, rates=(None, None), mid_rates=None)
             return None
         tick_end = self._elapsed + dt
@@ -258,7 +228,7 @@ class RigFlight:
             outcome = self._finish()  # measured at t_f, as predicted
             rest = tick_end - self._elapsed
             if rest > 1e-12:  # the rest of the tick at rest in the final pose: the rig's clock stays the caller's
-                self._advance(dt=rest, target=self._held, rates=(None, None), mid_rates=None)
+                self._advance(dt=rest, target=self.limiter.last, rates=(None, None), mid_rates=None)
             return outcome
         return None
 
@@ -309,15 +279,12 @@ class RigFlight:
         self._max_error = max(self._max_error, abs(angle_r - target[0]), abs(angle_l - target[1]))
 
     def _checked(self, target: tuple[float, float]) -> tuple[float, float]:
-        # The one limit check: a NaN setpoint is rejected (the last good one is held), an out-of-range one clamped.
-        if not all(math.isfinite(v) for v in target):
-            self.counters.rejected += 1
-            return self._held
-        clamped = tuple(min(max(v, self.limits.low), self.limits.high) for v in target)
-        if clamped != tuple(target):
-            self.counters.clamped += 1
-        self._held = clamped
-        return clamped
+        limited = self.limiter.limit(right=target[0], left=target[1])
+        return (limited.right, limited.left)
+
+    def _counts(self) -> tuple[int, int, int]:
+        limiter = self.limiter
+        return (limiter.nonfinite_count, limiter.angle_clamp_count, limiter.rate_limit_count)
 
     def _start(self, ticket: StrokeTicket) -> None:
         self._return_to_start()
@@ -325,16 +292,16 @@ class RigFlight:
         self._elapsed = 0.0
         self._schedule_dt = math.nan
         self._max_error = 0.0
-        self._counts_at_start = (self.counters.rejected, self.counters.clamped)
+        self._counts_at_start = self._counts()
 
     def _outcome(self, *, status: str = FLOWN, reason: str = "") -> StrokeOutcome:
         """The active stroke's outcome so far: roll and roll rate now, tracking error and setpoint counts so far."""
         state = self.rig.state
+        rejected, clamped, rate_limited = (now - then for now, then in zip(self._counts(), self._counts_at_start))
         return StrokeOutcome(
             ticket=self._active, flown_roll=float(state.roll), final_roll_rate=float(state.roll_rate),
             max_wing_tracking_error=self._max_error,
-            setpoints_rejected=self.counters.rejected - self._counts_at_start[0],
-            setpoints_clamped=self.counters.clamped - self._counts_at_start[1],
+            setpoints_rejected=rejected, setpoints_clamped=clamped, setpoints_rate_limited=rate_limited,
             status=status, reason=reason,
         )
 
@@ -346,7 +313,7 @@ class RigFlight:
     def _finish(self) -> StrokeOutcome:
         outcome = self._outcome()
         final = self._active.stroke.wings(t=self._active.stroke.duration)
-        self._held = (float(final[0]), float(final[1]))
+        self.limiter.reset(right=float(final[0]), left=float(final[1]))  # held from here on, inside the limits
         self._active = None
         return outcome
 
@@ -354,7 +321,7 @@ class RigFlight:
         self.rig.reset()
         self.servo_right.reset(angle=0.0)
         self.servo_left.reset(angle=0.0)
-        self._held = (0.0, 0.0)
+        self.limiter.reset(right=0.0, left=0.0)
         self._wings = (0.0, 0.0)
 
 
@@ -367,10 +334,8 @@ class RollSensor:
     seed: int | None = None
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.noise_stddev) and self.noise_stddev >= 0.0):
-            raise ValueError(f"noise_stddev must be finite and >= 0 rad, got {self.noise_stddev!r}")
-        if not math.isfinite(self.bias):
-            raise ValueError(f"bias must be finite, got {self.bias!r}")
+        checks.non_negative("noise_stddev", self.noise_stddev, unit="rad")
+        checks.finite("bias", self.bias)
         self._rng = np.random.default_rng(self.seed)
 
     def measure(self, *, roll: float) -> float:

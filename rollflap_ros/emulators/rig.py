@@ -1,37 +1,16 @@
-"""The rig microcontroller on a pty: servos, roll encoder and the roll physics of the sim.
+"""The rig microcontroller on a pty: servos, roll encoder and the roll physics of the sim (protocol v2).
 
-The device clock advances in fixed physics steps (default 1 kHz) of
-:class:`rollflap_ros.model.rig.RigSimulator`, the same code as sim_node, so the encoder reports a
-physically right roll angle for the wing motion the servo model produces. Wall time only decides
-how many steps are due; the telemetry timestamp is the device clock (steps x step period).
+The device clock advances in fixed physics steps (default 1 kHz) of :class:`rollflap_ros.sim.rig.RigSimulator`, the
+same code as sim_node, so the encoder reports a physically right roll angle for the wing motion the servos make.
+Wall time only decides how many steps are due; the telemetry timestamp is the device clock (steps x step period).
 
-The wing servos (:class:`StreamServo`) are what the firmware makes of a setpoint stream
-(docs/rig-protocol.md, "Setpoint playout"). Protocol v2: each SETPOINT carries the host's sample time;
-:class:`HostClock` maps it to device time (offset = minimum of arrival - host time over 1 s) and the
-setpoint is due ``servo_delay`` (8 ms) after that, so the wing moves in a straight line from one due
-setpoint to the next on the host's time base, at most ``servo_max_speed`` (100 rad/s). The history
-below is protocol v1, where a setpoint was due 8 ms after it ARRIVED (what its third point leaves,
-the delay between the host's sample and the arrival, is what v2 removes; tests/hil/test_hil_roll.py
-has the v2 figures). Measured with the planner's 10/-20/30 deg strokes (C* = 1, 0.1 s, 500 Hz) at perfect
-timing, then with streams recorded over DDS on this 2-core machine and replayed through the same code:
+The wing servos (:class:`StreamServo`) play the setpoint stream as the firmware does (docs/rig-protocol.md,
+"Setpoint playout"): :class:`~rollflap_ros.hardware.clock_map.ClockMap` maps each SETPOINT's host sample time to device time, the setpoint is due
+``servo_delay`` (8 ms) after that, and the wing moves in a straight line from one due setpoint to the next, at most
+``servo_max_speed`` (100 rad/s). Why this model and not another: docs/measurements.md.
 
-* the former servo, which jumped to each setpoint within one 1 ms step and held it, doubled the
-  wing speed for half the time; the aerodynamic torque grows with its square, so the rolls came out
-  +25-30 % (13.1 / -25.7 / 37.8 deg);
-* a first-order hold over the last arrival interval (one interval late, no buffer) flies perfectly
-  timed setpoints within 0.01 deg, but a single setpoint 2 ms late in mid-stroke stops the wing for
-  2 ms and costs 1-3 deg; over DDS (arrival intervals p99 3-6 ms) |error| was p50 2.5, max 18 deg;
-* with the playout delay, a late setpoint only lengthens one segment (the chord across the gap):
-  perfect timing 0.01 deg; the 152 recorded streams (5-50 deg) |error| p50 0.13, p90 0.85, p99 3.5
-  deg with 8 ms (on 80 of them, 4 ms: max 6 deg; 8 ms: max 1.5; 12 ms: max 0.9, for 4 ms more lag).
-  What is left is the delay between the host sampling a setpoint and its arrival, which the device
-  cannot see (spread 1-5 ms within a stroke, up to 11 ms).
-* a position servo with a first-order lag (``model.servo.LagServo``, no limits) fed the setpoints as
-  they come: tau 2 ms is +4 % at perfect timing, tau 5 ms +1 % (+0.26 deg at 30 deg), a bias of the
-  servo model rather than of the link. On the 152 recorded streams (5-50 deg) tau 5 ms had the
-  better tail (|error| p50 0.23, p99 1.6, max 2.7 deg against 0.13, 3.5, 8.9 deg with the playout),
-  tau 10 ms p50 0.34, p99 2.4 deg. The playout was kept: exact at perfect timing, so what the HIL
-  tests measure is the stream's timing alone. A real rig's servos would add their own lag.
+Use: ``rollflap emulate --backend rig`` (or ``python -m rollflap_ros.emulators.rig``) prints the pty's path for the
+driver's ``port``; in a test, ``RigEmulator(port=..., params=..., stroke_duration=...).start()``.
 """
 
 from __future__ import annotations
@@ -41,93 +20,24 @@ import math
 from collections import deque
 from typing import Sequence
 
+from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import riglink
-from rollflap_ros.hardware.pty_device import PtyDevice, common_arguments, run_from_command_line
+from rollflap_ros.hardware.clock_map import ClockMap
 from rollflap_ros.hardware.riglink import ErrorCode, FrameReader, MsgType, Role, Status
 from rollflap_ros.model.params import ModelParams
-from rollflap_ros.model.rig import RigSimulator
+from rollflap_ros.sim.rig import RigSimulator
 
-__all__ = ["HostClock", "RigEmulator", "StreamServo", "main"]
+__all__ = ["RigEmulator", "StreamServo", "main"]
 
 # Most physics steps run per loop pass; beyond it the device falls behind wall time (counted).
 _MAX_CATCH_UP = 50
-
-
-class HostClock:
-    """The firmware's map from the host's SETPOINT stamps to device time (protocol v2).
-
-    Each stamp is unwrapped (uint32 us, taken as a signed 32-bit step from the previous one) and the offset
-    ``arrival - host time`` is sampled; its minimum over the last ``window`` seconds of device time is the estimate.
-    Every sample is the true clock offset plus that frame's one-way delay, so the minimum converges to the offset
-    plus the delay floor and does not follow the jitter: a setpoint is then due at ``host time + offset + playout
-    delay`` however late it came (as long as it came within the playout delay). The window bounds how long a stale
-    minimum lasts (a device clock running fast by 100 ppm moves the offset by 0.1 ms in 1 s); it is long against the
-    2 ms stream period, so the floor is nearly always in it. The offset the playout uses follows that minimum at
-    most ``slew`` s per s: a new, lower minimum found in mid-stroke would otherwise pull every later due time
-    earlier at once and squeeze one segment (0.4 ms on a 2 ms segment, measured offline with a 0-6 ms jitter,
-    is +25 % wing speed there and 0.2 deg of roll on 30 deg); slewed, the wing speed is off by at most ``slew``
-    (0.2 %, against a clock drift of about 0.01 %). Times s.
-    """
-
-    def __init__(self, *, window: float = 1.0, slew: float = 0.002) -> None:
-        if not (math.isfinite(window) and window > 0.0) or not (math.isfinite(slew) and slew > 0.0):
-            raise ValueError(f"HostClock needs a finite window > 0 s and slew > 0, got {window!r}, {slew!r}")
-        self.window, self.slew = window, slew
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget the host (a new session: the host clock may have restarted)."""
-        self._raw: int | None = None
-        self._host = 0.0  # unwrapped host time of the last stamp, s
-        self._samples: deque[tuple[float, float]] = deque()  # (arrival, offset), offsets increasing: a window minimum
-        self._offset = math.nan
-        self._last_arrival = math.nan
-
-    @property
-    def estimate(self) -> float:
-        """Minimum of device arrival time minus host time over the window, s (0 before any stamp)."""
-        return self._samples[0][1] if self._samples else 0.0
-
-    @property
-    def offset(self) -> float:
-        """Device time minus host time the playout uses, s: :attr:`estimate`, slew-limited (0 before any stamp)."""
-        return self._offset if math.isfinite(self._offset) else 0.0
-
-    def shift(self, *, seconds: float) -> None:
-        """The device clock jumped by ``seconds`` (the emulator gave up real time): move the offset with it at once."""
-        self._samples = deque((arrival + seconds, sample + seconds) for arrival, sample in self._samples)
-        self._offset += seconds
-        self._last_arrival += seconds
-
-    def observe(self, *, host_us: int, arrival: float) -> float:
-        """A stamp ``host_us`` arrived at device time ``arrival``; return the host time it stands for, s."""
-        if self._raw is None:
-            self._host = host_us * 1e-6
-        else:
-            step = ((host_us - self._raw + 2**31) & 0xFFFFFFFF) - 2**31
-            self._host += step * 1e-6
-        self._raw = host_us
-        sample = arrival - self._host
-        samples = self._samples
-        while samples and samples[-1][1] >= sample:  # never the minimum again while this one is in the window
-            samples.pop()
-        samples.append((arrival, sample))
-        while samples[0][0] < arrival - self.window:
-            samples.popleft()
-        if math.isfinite(self._offset):
-            step = self.slew * max(0.0, arrival - self._last_arrival)
-            self._offset += min(max(samples[0][1] - self._offset, -step), step)
-        else:
-            self._offset = samples[0][1]
-        self._last_arrival = arrival
-        return self._host
 
 
 class StreamServo:
     """A wing servo fed a timestamped setpoint stream: the firmware's playout buffer and first-order hold.
 
     Each setpoint comes with the device time it is due (protocol v2: the host's sample time mapped by
-    :class:`HostClock`, plus the playout delay); between due points the wing moves in a straight line, so the
+    :class:`~rollflap_ros.hardware.clock_map.ClockMap`, plus the playout delay); between due points the wing moves in a straight line, so the
     stream is rebuilt piecewise-linearly on the host's time base, one playout delay late, whatever the link did to
     the arrival times. A setpoint that arrives after its due time (the link held it longer than the playout
     delay above its floor) finds the wing holding at the previous one: it is played over its own interval (at most
@@ -226,11 +136,11 @@ class RigEmulator(PtyDevice):
         stream, one after a gap, or a late one, is reached within this; see :class:`StreamServo`).
     servo_delay
         Playout delay, s: a SETPOINT is due this long after its host sample time mapped to device time
-        (:class:`HostClock`), so it may be up to this much later than the fastest frame and still be on time.
+        (:class:`~rollflap_ros.hardware.clock_map.ClockMap`), so it may be up to this much later than the fastest frame and still be on time.
     clock_window
-        Window of the host-clock offset estimate, s of device time (:class:`HostClock`).
+        Window of the host-clock offset estimate, s of device time (:class:`~rollflap_ros.hardware.clock_map.ClockMap`).
     **kwargs
-        :class:`~rollflap_ros.hardware.pty_device.PtyDevice` parameters.
+        :class:`~rollflap_ros.emulators.pty_device.PtyDevice` parameters.
 
     Attributes
     ----------
@@ -274,7 +184,7 @@ class RigEmulator(PtyDevice):
         self.sim = RigSimulator(params=self.params, stroke_duration=self.stroke_duration)
         self.servos = tuple(StreamServo(max_interval=self.servo_max_interval, max_speed=self.servo_max_speed)
                             for _ in range(2))
-        self.host_clock = HostClock(window=self.clock_window)
+        self.host_clock = ClockMap(window=self.clock_window)
         self._pending: list[tuple[float, float, tuple[float, float]]] = []  # (device arrival, due, setpoint)
         self.wings = [0.0, 0.0]
         self.setpoint = [0.0, 0.0]
@@ -341,7 +251,7 @@ class RigEmulator(PtyDevice):
         # Due at the host's sample time on the device clock plus the playout delay; the servos take it up in the
         # physics step it arrived in (now may be ahead of the steps run so far).
         arrival = now - self._t0
-        host = self.host_clock.observe(host_us=setpoint.host_time_us, arrival=arrival)
+        host = self.host_clock.observe(stamp_us=setpoint.host_time_us, arrival=arrival)
         due = host + self.host_clock.offset + self.servo_delay
         self.playout_log.append((arrival, due))
         self._pending.append((arrival, due, (setpoint.right, setpoint.left)))
@@ -426,10 +336,9 @@ def build(args: argparse.Namespace) -> RigEmulator:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """``python -m rollflap_ros.hardware.rig_emulator``: serve an emulated rig."""
-    parser = argparse.ArgumentParser(description=__doc__)
-    add_arguments(parser)
-    run_from_command_line(device=build(parser.parse_args(argv)), argv_description="rig emulator")
+    """``python -m rollflap_ros.emulators.rig``: serve an emulated rig."""
+    run_from_command_line(argv=argv, description=__doc__, add_arguments=add_arguments, build=build,
+                          argv_description="rig emulator")
 
 
 if __name__ == "__main__":

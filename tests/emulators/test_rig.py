@@ -1,4 +1,4 @@
-"""RigBackend against the rig emulator (which runs the model's RigSimulator) over a real pty."""
+"""RigBackend against the rig emulator (which runs the sim's RigSimulator) over a real pty."""
 
 import math
 import random
@@ -8,13 +8,10 @@ from pathlib import Path
 
 import pytest
 
-pytest.importorskip("rollflap_ros.model.rig", reason="rollflap_ros.model.rig (RigSimulator) not in the tree yet")
-pytest.importorskip("rollflap_ros.model.servo", reason="rollflap_ros.model.servo (IdealServo) not in the tree yet")
-
+from rollflap_ros.emulators.rig import RigEmulator  # noqa: E402
 from rollflap_ros.hardware.backend import DeviceError, DeviceTimeout  # noqa: E402
 from rollflap_ros.hardware.calibration import load_calibration  # noqa: E402
 from rollflap_ros.hardware.rig_backend import RigBackend  # noqa: E402
-from rollflap_ros.hardware.rig_emulator import RigEmulator  # noqa: E402
 from rollflap_ros.hardware.riglink import ErrorCode, Status  # noqa: E402
 from rollflap_ros.hardware.serial_link import LinkState  # noqa: E402
 from tests.hardware.reference import crc16_bitwise, wait_until  # noqa: E402
@@ -174,8 +171,8 @@ def test_unplug_replug_and_silence(rig):
 
 # ---- the firmware's setpoint playout (StreamServo) and what it does to the flown roll, offline (no pty) ----------
 
+from rollflap_ros.emulators.rig import StreamServo  # noqa: E402
 from rollflap_ros.hardware import riglink  # noqa: E402
-from rollflap_ros.hardware.rig_emulator import HostClock, StreamServo  # noqa: E402
 
 
 def servo(**kwargs):
@@ -187,31 +184,6 @@ def speeds(s, t0, t1, dt=0.0005):
     times = [t0 + k * dt for k in range(round((t1 - t0) / dt) + 1)]
     angles = [s.angle(t) for t in times]
     return [(b - a) / dt for a, b in zip(angles, angles[1:])]
-
-
-def test_the_host_clock_offset_is_the_latency_floor_and_survives_the_wrap():
-    clock = HostClock(window=1.0)
-    rng = random.Random(3)
-    start_us = 2**32 - 100_000  # the uint32 stamp wraps 0.1 s in
-    floor = 0.0007  # one-way delay floor; the device clock is 50 s ahead of the host's
-    hosts = []
-    for k in range(300):
-        host = 0.002 * k
-        hosts.append(clock.observe(host_us=(start_us + 2000 * k) & 0xFFFFFFFF,
-                                   arrival=50.0 + host + floor + (0.0 if k in (0, 50) else rng.uniform(0.0002, 0.006))))
-    assert [b - a for a, b in zip(hosts, hosts[1:])] == pytest.approx([0.002] * 299)  # no 4295 s jump at the wrap
-    # hosts[0] is the unwrapped first stamp (4294.867296 s): device time = host time + 50 s + the floor.
-    assert clock.estimate + hosts[0] == pytest.approx(50.0 + floor)  # the fastest frame, not the mean delay
-    assert clock.offset + hosts[0] == pytest.approx(50.0 + floor, abs=1e-5)  # the slewed offset has caught up
-    # The floor leaves the window: the estimate rises to the next-fastest frame, the offset follows at the slew rate.
-    before = clock.offset
-    clock.observe(host_us=(start_us + 2000 * 1000) & 0xFFFFFFFF, arrival=50.0 + 2.0 + floor + 0.005)
-    assert clock.estimate - before == pytest.approx(0.005)
-    assert 0.0 < clock.offset - before <= clock.slew * 1.41 < 0.005
-    # The emulator gave up 12 ms of real time (an overrun): its clock now reads 12 ms less for the same host time.
-    estimate, offset = clock.estimate, clock.offset
-    clock.shift(seconds=-0.012)
-    assert (clock.estimate, clock.offset) == pytest.approx((estimate - 0.012, offset - 0.012))
 
 
 def test_a_timestamped_stream_is_rebuilt_on_the_host_time_base_whatever_the_arrival_jitter():
@@ -261,13 +233,10 @@ def test_a_repeated_stamp_re_aims_and_the_top_speed_holds():
     assert s.angle(0.05 + 1.0 / 50.0) == pytest.approx(0.0)
 
 
-def test_bad_stream_servo_and_host_clock_settings():
+def test_bad_stream_servo_settings():
     for kwargs in ({"max_interval": 0.0}, {"max_interval": math.inf}, {"max_speed": 0.0}):
         with pytest.raises(ValueError, match="StreamServo"):
             servo(**kwargs)
-    for kwargs in ({"window": 0.0}, {"slew": 0.0}, {"window": math.inf}):
-        with pytest.raises(ValueError, match="HostClock"):
-            HostClock(**kwargs)
 
 
 def fly_offline(stroke, *, jitter, period=0.002, seed=0):
@@ -311,9 +280,9 @@ def test_the_emulated_rig_flies_a_planned_stroke_streamed_at_500_hz_as_predicted
     # The former servo (jump to each setpoint, hold) flew these 25-30 % too far (13.1, -25.7, 37.8 deg); the v1
     # playout (due 8 ms after ARRIVAL) turned 0-6 ms of arrival jitter into 0.4 / 0.7 / 1.1 deg. Timestamped (v2),
     # arrival jitter within the playout delay does not move the wings at all, and a late frame only delays the rest.
+    from rollflap_ros.domain.stroke import Stroke
     from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlanner
     from rollflap_ros.model.params import ModelParams
-    from rollflap_ros.model.stroke import Stroke
 
     planner = RollPlanner(params=ModelParams(c_star=1.0), profile="triangular",
                           limits=PlannerLimits(max_sweep=math.radians(160.0)), policy=PlannerPolicy(),

@@ -7,17 +7,18 @@ import tracemalloc
 import numpy as np
 import pytest
 
+from rollflap_ros.domain.limits import JointLimits
+from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, SUPERSEDED, StrokeTicket
+from rollflap_ros.domain.stroke import Stroke
 from rollflap_ros.model.dynamics import simulate
-from rollflap_ros.model import flight as flight_module
-from rollflap_ros.model.flight import (FLOWN, INTERRUPTED, SUPERSEDED, RigFlight, RollSensor, StrokeTicket,
-                                       WingLimits)
 from rollflap_ros.model.params import ModelParams
-from rollflap_ros.model.rig import RigSimulator
-from rollflap_ros.model.servo import IdealServo, LagServo
-from rollflap_ros.model.stroke import Stroke
 from rollflap_ros.model.zero_momentum import solve_peak_times
+from rollflap_ros.sim import flight as flight_module
+from rollflap_ros.sim.flight import RigFlight, RollSensor
+from rollflap_ros.sim.rig import RigSimulator
+from rollflap_ros.sim.servo import IdealServo, LagServo
 
-LIMITS = WingLimits(low=math.radians(-10.0), high=math.radians(170.0))
+LIMITS = JointLimits(low=math.radians(-10.0), high=math.radians(170.0))
 
 
 def flight(params: ModelParams, servo=IdealServo, duration: float = 0.1) -> RigFlight:
@@ -79,7 +80,7 @@ def test_streamed_setpoints_are_checked_once_each_and_never_reach_the_servos_out
     for _ in range(50):
         f.tick(dt=1e-3)
         assert LIMITS.low <= f.wings[0] <= LIMITS.high
-    assert (f.counters.rejected, f.counters.clamped) == (1, 1)
+    assert (f.limiter.nonfinite_count, f.limiter.angle_clamp_count) == (1, 1)
     assert f.wings == pytest.approx((LIMITS.high, 0.2))
 
 
@@ -238,7 +239,7 @@ def test_reconfigure_mid_stroke_interrupts_it_keeps_the_queue_and_the_counters_a
                         servo_left=IdealServo(), limits=LIMITS, reason="a parameter change (c_star)")
     assert cut.ticket is first and cut.status == INTERRUPTED
     assert cut.reason == "interrupted by a parameter change (c_star) at 0.03 s of the 0.1 s stroke"
-    assert f.queued == 1 and f.rig.state.roll == 0.0 and f.counters.rejected == 1
+    assert f.queued == 1 and f.rig.state.roll == 0.0 and f.limiter.nonfinite_count == 1
     outcome = None
     while outcome is None:
         outcome = f.tick(dt=1e-3)

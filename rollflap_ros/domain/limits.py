@@ -1,0 +1,205 @@
+"""The one limit check every wing setpoint passes on either rig, and the rig's joint range.
+
+Both rigs build a :class:`SetpointLimiter` from two :class:`JointLimits` (right, left) and pass every setpoint pair
+through :meth:`SetpointLimiter.limit`: the simulated rig (:class:`rollflap_ros.sim.flight.RigFlight`, from the sim's
+``wing_min``/``wing_max``) and the hardware layer (:class:`rollflap_ros.hardware.backend.ServoBackend`, from the
+calibration, :meth:`rollflap_ros.hardware.calibration.Calibration.limiter`). Device-unit rounding is not here: it is a
+fact of the device (:meth:`rollflap_ros.hardware.calibration.JointCalibration.to_device`).
+
+What the check does to a requested pair, and how it counts, is the same on both rigs. The unit is the setpoint
+PAIR, as in StrokeResult:
+
+- rejected (:attr:`SetpointLimiter.nonfinite_count`): an angle of the pair is NaN or infinite; BOTH joints hold
+  their last good angle (nothing of the pair is used, nothing else is counted for it);
+- clamped (:attr:`SetpointLimiter.angle_clamp_count`): an angle of the pair was outside its joint's limits and was
+  clamped;
+- rate-limited (:attr:`SetpointLimiter.rate_limit_count`): a joint's step exceeded ``max_speed * min(dt,
+  max_step_time)`` and was shortened (only for joints with a speed limit).
+
+A pair both clamped and rate-limited counts once in each.
+
+:data:`WING_RANGE` is the rig's wing joint range, the one source of it: the sim's ``wing_min``/``wing_max``
+defaults, the URDF's joint limits (``launch_scripts/rollflap_rig.urdf``), ``launch_scripts/rollflap.yaml`` and the
+rig's calibration (``launch_scripts/calibration/rig.yaml``) carry it; ``tests/domain/test_limits.py`` checks that
+they do (docs/architecture.md, "Joint limits").
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+# The rig's wing joint range [rad], down-stroke positive from the stroke-start pose: 10 deg of room above the start
+# pose, and 2.9 rad (166 deg: the largest sweep, 160 deg, plus 6) below it.
+WING_RANGE: tuple[float, float] = (math.radians(-10.0), 2.9)
+
+# Longest time one step may count for the speed limit [s]: 10 periods at 500 Hz.
+MAX_STEP_TIME = 0.02
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """One joint's angle range [rad] and speed limit [rad/s], or None for no speed limit in the check."""
+
+    low: float
+    high: float
+    max_speed: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (_real(self.low) and _real(self.high) and self.low < self.high):
+            raise ValueError(f"joint limits must be finite with low < high, got [{self.low}, {self.high}]")
+        if self.max_speed is not None and not (_real(self.max_speed) and self.max_speed > 0.0):
+            raise ValueError(f"joint max_speed must be finite and > 0 rad/s or None, got {self.max_speed!r}")
+
+    def clamp(self, value: float) -> float:
+        """``value`` [rad] clamped into [low, high]."""
+        return min(max(value, self.low), self.high)
+
+
+@dataclass(frozen=True)
+class LimitedSetpoint:
+    """A setpoint pair that passed :class:`SetpointLimiter`: inside the limits, within the speed limit.
+
+    Attributes
+    ----------
+    right, left
+        Joint angles in rad (down-stroke positive), inside the limits and within the speed limit of the previous
+        limited setpoint.
+    nonfinite
+        A requested angle was NaN or infinite: the pair was rejected, both joints held their last good angle.
+    angle_clamped
+        A requested angle was outside its limits and was clamped.
+    rate_limited
+        A joint's step exceeded ``max_speed * min(dt, max_step_time)`` and was shortened.
+    """
+
+    right: float
+    left: float
+    nonfinite: bool = False
+    angle_clamped: bool = False
+    rate_limited: bool = False
+
+
+def _real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+class SetpointLimiter:
+    """The one limit check: angle limits, speed limit (with a stall cap), non-finite rejection, per-pair counters.
+
+    It starts at ``safe_pose`` (call :meth:`reset` with measured positions when the servos report them), so the
+    first step is rate limited too. Nothing here jumps: the only way to a new pose is :meth:`limit`, one
+    speed-limited step at a time (:meth:`reset` says where the servos already are).
+
+    Parameters
+    ----------
+    joints
+        (right, left) :class:`JointLimits`.
+    safe_pose
+        (right, left) start pose [rad], inside the limits; :meth:`reset` falls back to it for a non-finite angle.
+    max_step_time
+        Longest time [s] that one step may count for the speed limit (default 20 ms: 10 periods at 500 Hz).
+
+    Attributes
+    ----------
+    nonfinite_count, angle_clamp_count, rate_limit_count
+        Setpoint pairs rejected, clamped, rate-limited since construction (see the module docstring).
+    """
+
+    def __init__(self, *, joints: tuple[JointLimits, JointLimits], safe_pose: tuple[float, float] = (0.0, 0.0),
+                 max_step_time: float = MAX_STEP_TIME) -> None:
+        if not (_real(max_step_time) and max_step_time > 0.0):
+            raise ValueError(f"SetpointLimiter: max_step_time must be finite and > 0 s, got {max_step_time!r}")
+        if len(joints) != 2 or len(safe_pose) != 2:
+            raise ValueError("SetpointLimiter: needs (right, left) joints and safe pose")
+        for joint, angle in zip(joints, safe_pose):
+            if not (_real(angle) and joint.low <= angle <= joint.high):
+                raise ValueError(f"SetpointLimiter: safe pose {angle!r} rad is outside [{joint.low}, {joint.high}]")
+        self._max_step_time = float(max_step_time)
+        self._joints = tuple(joints)
+        self._safe_pose = (float(safe_pose[0]), float(safe_pose[1]))
+        self._last = list(self._safe_pose)
+        self.nonfinite_count = 0
+        self.angle_clamp_count = 0
+        self.rate_limit_count = 0
+
+    @property
+    def joints(self) -> tuple[JointLimits, JointLimits]:
+        """(right, left) limits."""
+        return self._joints
+
+    @property
+    def last(self) -> tuple[float, float]:
+        """The last limited (right, left) setpoint in rad."""
+        return (self._last[0], self._last[1])
+
+    @property
+    def max_step_time(self) -> float:
+        """Longest time one step may count for the speed limit, s."""
+        return self._max_step_time
+
+    def reset(self, *, right: float, left: float) -> LimitedSetpoint:
+        """Restart from a known pose (rad), e.g. the servos' measured positions. Counts nothing.
+
+        The pose is clamped to the angle limits (not rate limited: it is where the servos are).
+        Non-finite values fall back to the safe pose.
+        """
+        flags = {"nonfinite": False, "angle_clamped": False}
+        for index, (joint, value) in enumerate(zip(self._joints, (right, left))):
+            if not _real(value):
+                value = self._safe_pose[index]
+                flags["nonfinite"] = True
+            clamped = joint.clamp(float(value))
+            flags["angle_clamped"] |= clamped != value
+            self._last[index] = clamped
+        return LimitedSetpoint(self._last[0], self._last[1], **flags)
+
+    def limit(self, *, right: float, left: float, dt: float | None = None) -> LimitedSetpoint:
+        """Limit a requested setpoint pair.
+
+        Parameters
+        ----------
+        right, left
+            Requested joint angles in rad, down-stroke positive. Any float, including NaN/inf.
+        dt
+            Time since the previous limited setpoint in s (> 0, finite); sets the largest step,
+            ``max_speed * min(dt, max_step_time)``. May be None only when no joint has a speed limit.
+
+        Returns
+        -------
+        LimitedSetpoint
+            The safe setpoint and what the limiter did to it.
+
+        Raises
+        ------
+        ValueError
+            If ``dt`` is not a finite positive number (or None while a joint has a speed limit).
+        """
+        if dt is None:
+            if any(joint.max_speed is not None for joint in self._joints):
+                raise ValueError("SetpointLimiter.limit: dt must be a finite number > 0 s, got None "
+                                 "(a joint has a speed limit)")
+        elif not (_real(dt) and dt > 0):
+            raise ValueError(f"SetpointLimiter.limit: dt must be a finite number > 0 s, got {dt!r}")
+        values = (right, left)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+            # One bad angle and the pair means nothing: both joints hold their last good angle.
+            self.nonfinite_count += 1
+            return LimitedSetpoint(self._last[0], self._last[1], nonfinite=True)
+        clamped_any = rated_any = False
+        for index, (joint, value) in enumerate(zip(self._joints, values)):
+            previous = self._last[index]
+            clamped = joint.clamp(float(value))
+            clamped_any |= clamped != value
+            if joint.max_speed is None:
+                self._last[index] = clamped
+                continue
+            # A stalled stream (GC pause, reconnect) must not turn into one big jump that the servo would then make
+            # at its own top speed: the step is bounded as if at most max_step_time had passed.
+            max_step = joint.max_speed * min(dt, self._max_step_time)
+            step = min(max(clamped - previous, -max_step), max_step)
+            rated_any |= step != clamped - previous
+            # previous and clamped are both inside the limits, so the stepped value is too.
+            self._last[index] = joint.clamp(previous + step)
+        self.angle_clamp_count += clamped_any
+        self.rate_limit_count += rated_any
+        return LimitedSetpoint(self._last[0], self._last[1], angle_clamped=clamped_any, rate_limited=rated_any)
