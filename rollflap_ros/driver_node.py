@@ -382,6 +382,10 @@ class DriverNode(LifecycleNode):
                   # As the sim counts them: streamed pairs with a NaN/inf angle, and wing_commands messages without a
                   # position for each wing joint.
                   "setpoints_rejected": streamer.inputs_rejected + malformed,
+                  # The sim's keys for the limit check's counts (angle_clamps, rate_limits): setpoint pairs sent to
+                  # the servos that it clamped or slowed; a held stream pair counts at each tick it is re-sent.
+                  "setpoints_clamped": stats.angle_clamps,
+                  "setpoints_rate_limited": stats.rate_limits,
                   **counts}
         if isinstance(backend, DynamixelBackend):
             values["bus_watchdog_s"] = f"{backend.bus_watchdog_units * 0.02:.2f}"

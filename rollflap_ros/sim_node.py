@@ -335,6 +335,7 @@ class SimNode(Node):
             hardware_id="sim", message="; ".join(problems) if problems else "ok",
             values=[KeyValue(key=k, value=str(v)) for k, v in (
                 ("setpoints_rejected", rejected), ("setpoints_clamped", clamped),
+                ("setpoints_rate_limited", limiter.rate_limit_count),
                 *((key, by_status[result]) for result, key in STATUS_COUNTERS.items()),
                 ("profiles_without_stroke", self._profiles_without_stroke),
                 ("strokes_queued", self._flight.queued), ("max_queued_strokes", self._values["max_queued_strokes"]),

@@ -125,8 +125,9 @@ class DeviceProcess(ChildDevice):
         self.kind, self.port = kind, str(port)
 
     def wait_ready(self, timeout: float = 60.0) -> "DeviceProcess":
+        first = self._pty_path is None
         super().wait_ready(timeout)
-        assert os.path.lexists(self.port), self.port
+        assert not first or os.path.lexists(self.port), self.port  # later the test may have unplugged it
         return self
 
     def received(self) -> list:

@@ -4,8 +4,9 @@ planner_node (assumes C* = 1, I* = 0) -> driver_node (lifecycle: configured, act
 (:class:`~rollflap_ros.emulators.rig.RigEmulator` in a process of its own, hidden C* = 1.5, I* = 0.1, white noise of
 NOISE rad on its roll encoder). ``rollflap campaign`` flies 20 strokes (6 roll requests through the planner, 4
 open-loop shapes twice) and records /roll_state; ``rollflap identify`` must find C* within 3 % and I* within +-0.02;
-a planner restarted with ``--params-file`` must leave at least 5x less median |final_roll_rate| on the next 6 roll
-strokes than the mismatched one did. The campaign is the same code as on the sim (tests/test_campaign_ros.py, run in
+a planner restarted with ``--params-file`` must leave at least 5x less median |final roll rate| on 6 roll strokes
+from rest (the operator re-centres the body before each) than the mismatched one did. The campaign is the same
+code as on the sim (tests/test_campaign_ros.py, run in
 this process through ``rollflap_ros.cli.main``): it cannot tell which rig answers.
 
 What the emulated rig adds over the sim, and why the tolerances still hold:
@@ -14,8 +15,9 @@ What the emulated rig adds over the sim, and why the tolerances still hold:
   rig's body stays where it rolled): ψ and ψ̇ carry over from stroke to stroke, and the driver's flown roll is measured
   from each stroke's start. The driver holds each stroke's final pose (``watchdog_timeout`` 10 s, longer than a
   trial) and brings the wings back at its ``preposition_speed`` (1 rad/s) before the next stroke, so the return hardly
-  rolls the body (at U = 0 nothing damps a body at rest: the rate a return leaves is in the next trial's final rate). Identification takes each window's roll as a free offset and its initial rate from the encoder's
-  rate at rest (``rate_source`` "measured"), the returns included (slow wing motions, as informative on I* as any).
+  rolls the body. Identification takes each window's roll as a free offset and its initial rate from the encoder
+  (``rate_source`` "measured"), the returns included (slow wing motions, as informative on I* as any). The residual
+  rate is compared on strokes from rest: a stroke planned from rest does not arrest a rate it starts on.
 - **Servo playout.** The wings are the firmware's 8 ms setpoint playout (:class:`StreamServo`: straight lines between
   due setpoints, a late setpoint played from its arrival), not the planned kinematics; identification fits the
   *measured* wing angles of the telemetry, so what the servos did to the stroke is in the model's input, not in the
@@ -44,6 +46,7 @@ import yaml
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from rollflap_ros.cli import main
+from rollflap_ros.msg import RollCommand
 from support import REPO, installed_executable
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
@@ -95,16 +98,20 @@ def sampling(out) -> dict:
         "gaps": int((dt > 5 * np.median(dt)).sum())}
 
 
-def residual(document: dict, *, trials: int) -> tuple[float, list[float]]:
-    """Median |final roll rate| [rad/s] of the flown roll trials (there must be ``trials`` of them), and each.
-
-    The median, not the mean: on a rig that is never re-centred one stroke whose stream the host stalled, or that
-    starts on the rate a return left, would otherwise decide the comparison (measured: one of six at 0.50 rad/s,
-    the other five at most 0.03).
-    """
-    rates = [abs(t["final_roll_rate"]) for t in document["trials"] if t["kind"] == "roll" and t["status"] == "flown"]
-    assert len(rates) == trials, document["trials"]
-    return statistics.median(rates), rates
+def residual_rates(rig: RigProcess, driver: DriverClient, *, first_id: int) -> list[float]:
+    """|final roll rate| [rad/s] of one stroke per ROLLS, each from a body at rest: the rig's operator re-centres it
+    (roll and rate 0, wings untouched) before each command. On the never re-centred campaign a stroke starts on the
+    rate the one before left, and a stroke planned from rest does not arrest it (issue 11's question), so the rate a
+    plan leaves is measured here, from rest, before and after identification alike."""
+    rates = []
+    for k, roll_deg in enumerate(ROLLS):
+        rig.recentre()
+        command_id = first_id + k
+        driver.commands.publish(RollCommand(id=command_id, roll_angle=math.radians(roll_deg), stroke_duration=0.1))
+        result = driver.result_for(command_id, 30.0)
+        assert result is not None and result.status == "flown", (result, driver.process.output()[-2000:])
+        rates.append(abs(result.final_roll_rate))
+    return rates
 
 
 def test_campaign_on_the_emulated_rig_identifies_the_hidden_model_and_the_residual_rate_drops(
@@ -120,6 +127,7 @@ def test_campaign_on_the_emulated_rig_identifies_the_hidden_model_and_the_residu
         assert driver.wait(lambda: len(driver.states) > 0, 15.0), driver_proc.output()
         wait_for_planner(driver, 2)
 
+        before_each = residual_rates(rig, driver, first_id=1000)
         out = tmp_path / "before"
         plan = {"roll_deg": ROLLS, "strokes": STROKES, "repeats": 2, "stroke_duration": 0.1, "rest": 0.3}
         before = campaign(plan, out, tmp_path, capsys)
@@ -143,10 +151,8 @@ def test_campaign_on_the_emulated_rig_identifies_the_hidden_model_and_the_residu
         mismatched.stop()
         planner(start_process, "--params-file", str(params), name="planner-identified")
         wait_for_planner(driver, 2)
-        after = campaign({"roll_deg": ROLLS, "rest": 0.3}, tmp_path / "after", tmp_path, capsys)
-        assert after["n_flown"] == len(ROLLS), after["trials"]
-        (before_rate, before_each) = residual(before, trials=2 * len(ROLLS))
-        (after_rate, after_each) = residual(after, trials=len(ROLLS))
+        after_each = residual_rates(rig, driver, first_id=2000)
+        before_rate, after_rate = statistics.median(before_each), statistics.median(after_each)
         figures.update(before_rate=before_rate, after_rate=after_rate, ratio=before_rate / after_rate,
                        before_each=[round(r, 4) for r in before_each], after_each=[round(r, 4) for r in after_each],
                        rig=rig.state(), elapsed_s=round(time.monotonic() - started, 1))
