@@ -366,7 +366,7 @@ class _Campaign:
         if missed:
             # A sim in fast mode publishes as fast as the CPU lets it, more than a recorder may take on a small
             # machine: the results in trials.csv are whole, but identification needs every /roll_state sample.
-            print(f"rollflap campaign: warning: the recording missed messages the rig published ("
+            print("rollflap campaign: warning: the recording missed messages the rig published ("
                   + ", ".join(f"{topic}: {n}" for topic, n in missed.items()) + "); identification needs every state: "
                   "in fast mode give the sim more physics per state (e.g. -p physics_rate:=10000.0)", file=sys.stderr)
         if recorder_failed:

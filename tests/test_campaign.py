@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from rollflap_ros.campaign import (CSV_FIELDS, FLOWN, TIMEOUT, OpenLoopStroke, Plan, PlanError, TrialRecord,
+from rollflap_ros.campaign import (CSV_FIELDS, FLOWN, TIMEOUT, OpenLoopStroke, PlanError, TrialRecord,
                                    folder_state, load_plan, open_loop_plan, parse_plan, pending_trials,
                                    read_trials_csv, report_figure, summary_record, trials_of, write_plan_file,
                                    write_trials_csv)

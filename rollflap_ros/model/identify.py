@@ -749,7 +749,6 @@ def _build_batch(recordings: Sequence[RigRecording], windows: tuple[StrokeWindow
     diff = (q_r_s - q_l_s) - np.where(recentred, 0.0, q_r_s[:, 0] - q_l_s[:, 0])[:, None]
     rate0 = np.full(k_count, np.nan)
     rate_guess_all = np.zeros(k_count)
-    sigma_roll = _noise_scale(roll[mask])
     m_roll = max(1, min(3, (int(n_valid.min()) - 1) // 2))
     _, roll_rate_s, _ = _local_quadratic(t, roll, n_valid, m_roll)
     for k, w in enumerate(windows):

@@ -475,3 +475,25 @@ def test_rig_telemetry_is_timed_by_the_devices_clock_not_by_when_the_host_read_i
     for device, frame in list(zip(stamps, frames))[50:]:  # from the first fastest frame on
         assert frame.sampled == pytest.approx(device + offset + 0.0003, abs=1e-6)
         assert frame.stamp >= frame.sampled
+
+
+def test_rig_telemetry_with_hostile_timestamps_keeps_every_frame_and_finite_times():
+    """A device whose clock jumps (restarts, wraps, garbage) must not lose frames or give non-finite times."""
+    import math
+    import random
+
+    from rollflap_ros.hardware import riglink
+    from rollflap_ros.hardware.rig_backend import RigBackend
+
+    now = [100.0]
+    backend = RigBackend(calibration=load_calibration(EXAMPLES / "rig.yaml"), clock=lambda: now[0])
+    rng = random.Random(9)
+    stamps = [0, 2**64 - 1, 2**32 - 1, 2**32, 5, 2**63, 1, 0, 0] + [rng.randrange(2**64) for _ in range(200)]
+    for k, stamp in enumerate(stamps):
+        now[0] += 0.002
+        backend._handle_rx(riglink.encode_frame(message=riglink.Telemetry(
+            timestamp_us=stamp, roll=0.0, roll_rate=0.0, right=0.0, left=0.0, status=riglink.Status.ARMED,
+            setpoint_seq=0), seq=k))
+    frames = backend.take_telemetry()
+    assert len(frames) == len(stamps)
+    assert all(math.isfinite(f.sampled) for f in frames)

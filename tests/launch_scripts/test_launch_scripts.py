@@ -6,9 +6,7 @@ on every distro); every executable, parameter file and URDF they name must be in
 from __future__ import annotations
 
 import ast
-import sys
 import xml.etree.ElementTree as ElementTree
-from pathlib import Path
 
 import pytest
 import yaml
