@@ -8,9 +8,10 @@ find_package(ament_cmake_python REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(trajectory_msgs REQUIRED)
+find_package(action_msgs REQUIRED)
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 
-# The interface files live in msg_defs/{msg,srv}; the folder right above each file gives its kind,
+# The interface files live in msg_defs/{msg,srv,action}; the folder right above each file gives its kind,
 # so they are still exposed as rollflap_ros/msg/X and rollflap_ros/srv/Y.
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg_defs/msg/RollCommand.msg"
@@ -18,7 +19,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg_defs/msg/RollState.msg"
   "msg_defs/msg/StrokeResult.msg"
   "msg_defs/srv/PlanRoll.srv"
-  DEPENDENCIES std_msgs trajectory_msgs
+  "msg_defs/action/FlyRoll.action"
+  DEPENDENCIES std_msgs trajectory_msgs action_msgs
 )
 
 # rosidl already installs a Python package named ${PROJECT_NAME} (the generated msg/srv code), so
@@ -30,7 +32,7 @@ install(DIRECTORY ${PROJECT_NAME}/
 )
 
 # Node executables where `ros2 run rollflap_ros <node>` looks for them, and the `rollflap` command.
-set(ROLLFLAP_NODES planner_node sim_node driver_node)
+set(ROLLFLAP_NODES planner_node sim_node driver_node controller_node)
 foreach(node ${ROLLFLAP_NODES})
   set(ROLLFLAP_ENTRY_MODULE "${PROJECT_NAME}.${node}")
   configure_file(cmake/entry_point.py.in ${CMAKE_CURRENT_BINARY_DIR}/entry/${node} @ONLY)

@@ -1,7 +1,7 @@
 """Planner + driver on a real serial port (+ the rig's URDF when robot_state_publisher is installed).
 
     ros2 launch rollflap_ros hardware.launch.py port:=/dev/ttyACM0 backend:=rig \
-        calibration_file:=/path/to/your/calibration.yaml [baud:=1000000] [namespace:=/rig_a] [record:=true record_file:=run.mcap]
+        calibration_file:=/path/to/your/calibration.yaml [baud:=1000000] [namespace:=/rig_a] [record:=true record_file:=run.mcap] [controller:=true]
 
 Use your own calibration file (see README "Hardware setup"); the package's examples are starting points only.
 """
@@ -28,6 +28,8 @@ def generate_launch_description():
         DeclareLaunchArgument("namespace", default_value="", description="ROS namespace of this rig, e.g. /rig_a"),
         IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "record.launch.py")),
                                  launch_arguments={"namespace": namespace}.items()),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "controller.launch.py")),
+                                 launch_arguments={"namespace": namespace, "params_file": LaunchConfiguration("params_file")}.items()),
         Node(package="rollflap_ros", executable="planner_node", name="planner", namespace=namespace,
              parameters=[params], output="screen"),
         IncludeLaunchDescription(

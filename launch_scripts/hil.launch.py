@@ -1,6 +1,6 @@
 """Hardware in the loop without hardware: planner + driver against an emulated device on a pty.
 
-    ros2 launch rollflap_ros hil.launch.py [backend:=rig|maestro|dynamixel] [namespace:=/rig_a] [record:=true record_file:=run.mcap]
+    ros2 launch rollflap_ros hil.launch.py [backend:=rig|maestro|dynamixel] [namespace:=/rig_a] [record:=true record_file:=run.mcap] [controller:=true]
 
 The launch file starts `rollflap emulate --backend <backend> --port <port>` (the emulated rig runs the same roll
 model as the sim), then the driver on that port with the package's example calibration for the backend.
@@ -61,6 +61,8 @@ def generate_launch_description():
         DeclareLaunchArgument("namespace", default_value="", description="ROS namespace of this rig, e.g. /rig_a"),
         IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "record.launch.py")),
                                  launch_arguments={"namespace": namespace}.items()),
+        IncludeLaunchDescription(PythonLaunchDescriptionSource(os.path.join(share, "controller.launch.py")),
+                                 launch_arguments={"namespace": namespace, "params_file": params}.items()),
         *(DeclareLaunchArgument(name, default_value=default,
                                 description=f"model parameter {name} of the planner and the emulated rig")
           for name, default in MODEL_ARGUMENTS.items()),

@@ -40,3 +40,11 @@
     roll_bias: 0.0           # [rad]
     noise_seed: 0
     max_queued_strokes: 10   # most strokes waiting behind the flying one (start-up only)
+    trial_from_rest: true    # every stroke a trial from rest; false: continuous, as a real rig (sim.launch.py
+                             # controller:=true sets false)
+    bearing_viscous: 0.0     # viscous bearing friction b [1/s]
+    bearing_coulomb: 0.0     # Coulomb bearing friction c [rad/s^2]
+
+    # sim and driver: the way back to the stroke-start pose when no return stroke is planned
+    preposition_speed: 1.0   # [rad/s]
+    settle_time: 0.2         # rest at the start pose before a stroke [s]

@@ -26,7 +26,7 @@ from .model.zero_momentum import RULES, solve_peak_times
 
 SUBCOMMAND_MODULES: tuple[str, ...] = ("rollflap_ros.cli_plan", "rollflap_ros.cli_emulate", "rollflap_ros.cli_command",
                                         "rollflap_ros.cli_record", "rollflap_ros.cli_identify",
-                                        "rollflap_ros.cli_campaign")
+                                        "rollflap_ros.cli_campaign", "rollflap_ros.cli_fly")
 
 
 def _add_model_arguments(parser: argparse.ArgumentParser, *, several: bool = False) -> None:

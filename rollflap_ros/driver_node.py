@@ -1,8 +1,9 @@
 """driver_node (node name ``driver``): a lifecycle node that streams wing setpoints over serial to the prototype.
 
 configure opens ``port`` and checks the device, activate starts streaming, deactivate parks the wings at the safe
-pose, cleanup closes the port. While active it streams, at ``stream_rate``, setpoints sampled from the latest
-``downstroke_profile`` (or ``wing_commands`` passed through), and publishes ``roll_state`` (source "hardware")
+pose (at ``preposition_speed``, as every move to the safe pose), cleanup closes the port. While active it streams, at
+``stream_rate``, setpoints sampled from the latest ``downstroke_profile`` (the down-stroke, then the return stroke it
+plans, if any) or ``wing_commands`` passed through, and publishes ``roll_state`` (source "hardware")
 and ``joint_states`` from the device's telemetry, one StrokeResult per profile with a stroke on ``stroke_result``
 (flown, interrupted or refused), and ``/diagnostics``. ``~/estop`` (std_srvs/Trigger) cuts the servos until the node
 is re-activated. On SIGINT/SIGTERM (:func:`rollflap_ros.node_main.spin_node` calls :meth:`DriverNode.begin_exit`) it
@@ -57,11 +58,13 @@ DRIVER_PARAMS = (
     ParamSpec("backend", "rig", "servo controller protocol", choices=BACKENDS),
     ParamSpec("calibration_file", "", "per-servo calibration YAML (device units, limits, speed limit, safe pose)"),
     ParamSpec("stream_rate", 500.0, "setpoint streaming rate", "Hz", 1.0, 5000.0),
-    ParamSpec("watchdog_timeout", 0.2, "no fresh setpoints for this long sends the safe pose", "s", 0.005, 10.0),
+    ParamSpec("watchdog_timeout", 0.2, "no fresh setpoints for this long moves the wings to the safe pose, at "
+              "preposition_speed", "s", 0.005, 10.0),
     ParamSpec("settle_time", 0.2, "wings rest at the stroke-start pose this long before a stroke", "s",
               0.001, 5.0),
-    ParamSpec("preposition_speed", 1.0, "wing speed on the way back to the stroke-start pose, and when parking at "
-              "the safe pose (deactivate, cleanup, shutdown)", "rad/s", 0.01, 100.0),
+    ParamSpec("preposition_speed", 1.0, "wing speed on the way back to the stroke-start pose, and of every move to "
+              "the safe pose (watchdog; parking at deactivate, cleanup, shutdown, where it is raised only as far as "
+              "parking within 3 s needs), never above the calibration's max_speed", "rad/s", 0.01, 100.0),
     ParamSpec("handshake_timeout", 0.5, "longest wait for the device's handshake answer", "s", 0.01, 10.0),
     ParamSpec("silence_timeout", 0.3, "no byte from the device for this long reports it silent", "s", 0.01, 10.0),
     ParamSpec("telemetry_rate", 500, "telemetry rate asked of the rig microcontroller (backend rig)", "Hz",
@@ -382,8 +385,9 @@ class DriverNode(LifecycleNode):
                   # As the sim counts them: streamed pairs with a NaN/inf angle, and wing_commands messages without a
                   # position for each wing joint.
                   "setpoints_rejected": streamer.inputs_rejected + malformed,
-                  # The sim's keys for the limit check's counts (angle_clamps, rate_limits): setpoint pairs sent to
-                  # the servos that it clamped or slowed; a held stream pair counts at each tick it is re-sent.
+                  # The sim's keys for the limit check's counts (angle_clamps, rate_limits): setpoint pairs it
+                  # clamped or slowed; a streamed pair counts once, when it arrives (as the sim checks it), however
+                  # many ticks it is held and re-sent (rate-limited: at most once, at its first shortened re-send).
                   "setpoints_clamped": stats.angle_clamps,
                   "setpoints_rate_limited": stats.rate_limits,
                   **counts}

@@ -1,6 +1,7 @@
 """Conversions between the model's plans and the package's ROS messages (the only place that knows both)."""
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -9,7 +10,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from trajectory_msgs.msg import JointTrajectoryPoint
 
 from rollflap_ros.domain.outcome import REFUSED, StrokeOutcome, StrokeTicket
-from rollflap_ros.domain.stroke import Stroke
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke
+from rollflap_ros.model.inverse import RollPlan
+from rollflap_ros.model.params import ModelParams
 from rollflap_ros.msg import DownstrokeProfile, StrokeResult
 
 WING_JOINTS = ("right_wing_flap", "left_wing_flap")
@@ -41,6 +44,7 @@ def profile_msg(plan, *, command_id: int, trajectory_rate: float) -> DownstrokeP
         peak_time_right=float(plan.peak_right), peak_time_left=float(plan.peak_left),
         requested_roll=float(plan.requested_roll), predicted_roll=float(plan.predicted_roll),
         predicted_roll_rate=float(plan.predicted_roll_rate),
+        predicted_return_roll=math.nan, predicted_return_roll_rate=math.nan,
     )
     msg.trajectory.joint_names = list(WING_JOINTS)
     if plan.has_stroke:
@@ -71,6 +75,17 @@ def stroke_from_msg(msg: DownstrokeProfile) -> Stroke:
                   peak_right=msg.peak_time_right, peak_left=msg.peak_time_left, duration=msg.stroke_duration)
 
 
+def return_from_msg(msg: DownstrokeProfile) -> ReturnStroke | None:
+    """The planned :class:`ReturnStroke` of a DownstrokeProfile, or None when it plans none (both durations 0).
+
+    Raises ValueError (naming the field) if a return is planned but a duration is out of range or not finite.
+    """
+    if msg.return_duration_right == 0.0 and msg.return_duration_left == 0.0:
+        return None
+    return ReturnStroke(profile=msg.profile, sweep_right=msg.sweep_right, sweep_left=msg.sweep_left,
+                        duration_right=msg.return_duration_right, duration_left=msg.return_duration_left)
+
+
 def ticket_from_msg(msg: DownstrokeProfile) -> StrokeTicket | None:
     """What a rig (sim or driver) flies for a DownstrokeProfile: None if it is an answer without a stroke.
 
@@ -86,7 +101,8 @@ def ticket_from_msg(msg: DownstrokeProfile) -> StrokeTicket | None:
     if carries_no_stroke(msg):
         return None
     return StrokeTicket(stroke=stroke_from_msg(msg), command_id=msg.command_id, requested_roll=msg.requested_roll,
-                        predicted_roll=msg.predicted_roll)
+                        predicted_roll=msg.predicted_roll, return_stroke=return_from_msg(msg),
+                        predicted_return_roll=msg.predicted_return_roll)
 
 
 def result_msg(outcome: StrokeOutcome, *, servo_model: str) -> StrokeResult:
@@ -98,7 +114,8 @@ def result_msg(outcome: StrokeOutcome, *, servo_model: str) -> StrokeResult:
                         final_roll_rate=outcome.final_roll_rate,
                         max_wing_tracking_error=outcome.max_wing_tracking_error, servo_model=servo_model,
                         setpoints_rejected=outcome.setpoints_rejected, setpoints_clamped=outcome.setpoints_clamped,
-                        setpoints_rate_limited=outcome.setpoints_rate_limited)
+                        setpoints_rate_limited=outcome.setpoints_rate_limited,
+                        return_roll=outcome.return_roll, return_roll_rate=outcome.return_roll_rate)
 
 
 def refused_msg(profile: DownstrokeProfile, *, reason: str, servo_model: str) -> StrokeResult:
@@ -106,7 +123,8 @@ def refused_msg(profile: DownstrokeProfile, *, reason: str, servo_model: str) ->
     return StrokeResult(command_id=profile.command_id, status=REFUSED, reason=reason,
                         requested_roll=profile.requested_roll, predicted_roll=profile.predicted_roll,
                         flown_roll=math.nan, roll_error=math.nan, final_roll_rate=math.nan,
-                        max_wing_tracking_error=math.nan, servo_model=servo_model)
+                        max_wing_tracking_error=math.nan, servo_model=servo_model, return_roll=math.nan,
+                        return_roll_rate=math.nan)
 
 
 def publish_result(publisher, msg: StrokeResult, *, stamp, logger) -> None:
@@ -124,3 +142,41 @@ def publish_result(publisher, msg: StrokeResult, *, stamp, logger) -> None:
 
 # The planner's names for it: /roll_command read, /downstroke_profile written, /plan_roll served.
 COMMAND_QOS = ANSWER_QOS = PLAN_SERVICE_QOS = RELIABLE_QOS
+
+
+def plan_from_profile(msg: DownstrokeProfile) -> RollPlan:
+    """The :class:`rollflap_ros.model.inverse.RollPlan` a DownstrokeProfile carries (the inverse of
+    :func:`profile_msg`, without the sampled trajectory): what a /plan_roll answer means to the model.
+
+    Raises
+    ------
+    ValueError
+        The profile's model (c_star, i_star, u_star) is not a valid ModelParams (the message names the field).
+    """
+    return RollPlan(feasible=bool(msg.feasible), reason=msg.reason, profile=msg.profile,
+                    params=ModelParams(c_star=msg.c_star, i_star=msg.i_star, u_star=msg.u_star),
+                    stroke_duration=msg.stroke_duration, sweep_right=msg.sweep_right, sweep_left=msg.sweep_left,
+                    peak_right=msg.peak_time_right, peak_left=msg.peak_time_left,
+                    requested_roll=msg.requested_roll, predicted_roll=msg.predicted_roll,
+                    predicted_roll_rate=msg.predicted_roll_rate)
+
+
+def cycle_profile(profile: DownstrokeProfile, *, return_plan, command_id: int) -> DownstrokeProfile:
+    """A copy of the down-stroke ``profile`` with its planned return and a new command id: one whole cycle to fly.
+
+    Parameters
+    ----------
+    profile : DownstrokeProfile
+        The down-stroke (e.g. the planner's /plan_roll answer); left unchanged.
+    return_plan : rollflap_ros.model.return_stroke.ReturnPlan
+        The return after it: each wing's return duration [s], the roll it adds [rad] and the rate it leaves [rad/s].
+    command_id : int
+        The id the rig's StrokeResult will carry.
+    """
+    msg = copy.deepcopy(profile)
+    msg.command_id = command_id
+    msg.return_duration_right = float(return_plan.duration_right)
+    msg.return_duration_left = float(return_plan.duration_left)
+    msg.predicted_return_roll = float(return_plan.predicted_roll)
+    msg.predicted_return_roll_rate = float(return_plan.predicted_roll_rate)
+    return msg

@@ -17,7 +17,7 @@ from typing import Callable
 
 import rclpy
 import rclpy.logging
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -27,8 +27,12 @@ EXIT_GRACE = 5.0
 _SPIN_SLICE = 0.05
 
 
-def spin_node(make_node: Callable[[], Node], argv: list[str] | None = None) -> int:
+def spin_node(make_node: Callable[[], Node], argv: list[str] | None = None, *,
+              executor: Callable[[], Executor] = SingleThreadedExecutor) -> int:
     """Run the node ``make_node()`` builds until it is interrupted; return the process exit status.
+
+    ``executor()`` builds the executor that spins it (a MultiThreadedExecutor for a node whose callbacks wait for
+    others, e.g. an action's execute callback that awaits service answers).
 
     Returns 0 after SIGINT, SIGTERM or an rclpy shutdown; 2 when the node refuses its start-up parameters
     (ValueError), with the reason logged instead of a traceback.
@@ -51,23 +55,23 @@ def spin_node(make_node: Callable[[], Node], argv: list[str] | None = None) -> i
         except ValueError as error:
             rclpy.logging.get_logger("rollflap_ros").fatal(f"invalid start-up parameters: {error}")
             return 2
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
+        spinner = executor()
+        spinner.add_node(node)
         try:
-            _spin(executor, until=exit_requested.is_set)
+            _spin(spinner, until=exit_requested.is_set)
             if exit_requested.is_set() and hasattr(node, "begin_exit"):
                 done = node.begin_exit()
                 deadline = time.monotonic() + EXIT_GRACE
-                _spin(executor, until=lambda: done() or time.monotonic() > deadline)
+                _spin(spinner, until=lambda: done() or time.monotonic() > deadline)
         finally:
-            executor.remove_node(node)
+            spinner.remove_node(node)
             node.destroy_node()
         return 0
     finally:
         rclpy.try_shutdown()
 
 
-def _spin(executor: SingleThreadedExecutor, *, until: Callable[[], bool]) -> None:
+def _spin(executor: Executor, *, until: Callable[[], bool]) -> None:
     """Spin ``executor`` until ``until()`` is true or the context is shut down."""
     try:
         while rclpy.ok() and not until():

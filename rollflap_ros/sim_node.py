@@ -1,12 +1,27 @@
 """sim_node (node name ``sim``): the single-DOF roll rig in software.
 
-Flies each DownstrokeProfile from ``downstroke_profile`` (one trial each, in order) and streamed wing setpoints
-from ``wing_commands`` (sensor_msgs/JointState) through a servo model and the roll model; publishes
+Flies each DownstrokeProfile from ``downstroke_profile`` (in order) and streamed wing setpoints from
+``wing_commands`` (sensor_msgs/JointState) through a servo model and the roll model; publishes
 ``roll_state`` (RollState, source "sim") and ``joint_states`` at ``publish_rate`` with sensor-data QoS, one
 StrokeResult on ``stroke_result`` per profile that carries a stroke, and ``/diagnostics``. ``~/reset``
-(std_srvs/Trigger) puts the rig back at rest. ``time_mode`` "realtime" follows the wall clock; "fast" runs as fast as
-it can and publishes ``/clock``. Topic names are relative (``-r __ns:=/rig_a`` moves them), ``/diagnostics`` and
-``/clock`` are global.
+(std_srvs/Trigger) puts the rig back at rest at ψ = 0 (in either mode). ``time_mode`` "realtime" follows the wall
+clock; "fast" runs as fast as it can and publishes ``/clock``. Topic names are relative (``-r __ns:=/rig_a`` moves
+them), ``/diagnostics`` and ``/clock`` are global.
+
+How strokes follow each other (``trial_from_rest``):
+
+- true (the default): each profile is one trial from rest. The rig is put back at ψ = 0 with the wings at the
+  stroke-start pose when the stroke starts; its StrokeResult is published when the down-stroke ends. A planned return
+  (``return_duration_right/left``) is not flown; the result's return fields are NaN.
+- false: the rig is continuous, as the real one. ψ and its rate carry over from stroke to stroke (``roll_state``
+  shows the accumulated roll; ``flown_roll`` is still measured from the stroke's start). A profile with a planned
+  return has it flown right after its down-stroke, and its StrokeResult is published when the return has ended, with
+  ``return_roll`` (from the down-stroke's end) and ``return_roll_rate``. Without one, the result is published at the
+  down-stroke's end and the wings hold its final pose. As on the driver, every stroke starts once the wings are at
+  the stroke-start pose (brought back at ``preposition_speed`` when no return did) and have rested there
+  ``settle_time``.
+
+``bearing_viscous`` and ``bearing_coulomb`` add bearing friction to the body's roll (zero: the paper's model).
 
 Every profile that carries a stroke gets exactly one StrokeResult, whose ``status`` says what became of it:
 
@@ -15,9 +30,12 @@ Every profile that carries a stroke gets exactly one StrokeResult, whose ``statu
   STROKE_DURATION_RANGE); ``reason`` names the field; never queued, roll fields NaN.
 - "superseded": it was waiting, never started, and was dropped: a newer profile arrived while
   ``max_queued_strokes`` were waiting (the oldest waiting one goes; ``reason`` names the newer command id), or
-  ``~/reset`` emptied the queue. Roll fields NaN.
-- "interrupted": it was flying and ``~/reset`` or a change of a model, servo or wing-limit parameter cut it short;
-  the roll fields are those at the cut.
+  ``~/reset`` emptied the queue (also a stroke whose wings were still on their way to the start pose). Roll fields
+  NaN.
+- "interrupted": it was flying and ``~/reset`` or a change of a flight parameter (``FLIGHT_PARAMS``: model, servo,
+  wing limits, friction, mode) cut it short; the roll fields are those at the cut (cut during its return: the
+  down-stroke's roll and the return's roll at the cut, the reason says "during its return"). Either re-centres the
+  rig at ψ = 0.
 
 An infeasible profile whose sweeps are NaN (the planner's answer to a request it could not plan) carries no stroke:
 it gets no StrokeResult and is counted in /diagnostics (``profiles_without_stroke``). No message stops the node.
@@ -72,15 +90,29 @@ SIM_PARAMS = MODEL_PARAMS + (
               -math.pi, 0.0),
     ParamSpec("wing_max", WING_RANGE[1], "highest wing joint angle; setpoints above are clamped", "rad",
               0.0, math.pi),
+    ParamSpec("trial_from_rest", True, "true: every stroke is a trial from rest (the rig is re-centred when it "
+              "starts); false: continuous, the roll carries over and planned return strokes are flown"),
+    # The driver's names, meanings and ranges (driver_node.DRIVER_PARAMS): the same stroke-start rule on both rigs.
+    ParamSpec("preposition_speed", 1.0, "wing speed on the way back to the stroke-start pose before a stroke when no "
+              "return stroke brought them there (trial_from_rest false)", "rad/s", 0.01, 100.0),
+    ParamSpec("settle_time", 0.2, "wings rest at the stroke-start pose this long before a stroke "
+              "(trial_from_rest false)", "s", 0.001, 5.0),
+    ParamSpec("bearing_viscous", 0.0, "viscous bearing friction b of the body roll: -b * roll_rate, per body "
+              "inertia", "1/s", 0.0, 1000.0),
+    ParamSpec("bearing_coulomb", 0.0, "Coulomb bearing friction c of the body roll: -c * sign(roll_rate), per body "
+              "inertia; a body at rest stays there while the torque on it is below c", "rad/s^2", 0.0, 10000.0),
     ParamSpec("roll_noise_stddev", 0.0, "white noise on the published roll", "rad", 0.0, 1.0),
     ParamSpec("roll_bias", 0.0, "constant bias on the published roll", "rad", -1.0, 1.0),
     ParamSpec("noise_seed", 0, "seed of the roll noise", "", 0, 2**31 - 1),
 )
 
-# Parameters the flown physics depends on (rig model, servos, wing limits): changing one rebuilds the rig at rest,
-# which cuts a flying stroke short ("interrupted"). The others change only what is published.
+# Parameters the flown physics depends on (rig model and friction, servos, wing limits, how strokes follow each
+# other): changing one rebuilds the rig at rest, which cuts a flying stroke short ("interrupted"). The others change
+# only what is published.
 FLIGHT_PARAMS = frozenset(("c_star", "i_star", "u_star", "stroke_duration", "servo_model", "servo_time_constant",
-                           "servo_max_speed", "servo_max_accel", "servo_dead_time", "wing_min", "wing_max"))
+                           "servo_max_speed", "servo_max_accel", "servo_dead_time", "wing_min", "wing_max",
+                           "trial_from_rest", "preposition_speed", "settle_time", "bearing_viscous",
+                           "bearing_coulomb"))
 SENSOR_PARAMS = frozenset(("roll_noise_stddev", "roll_bias", "noise_seed"))
 
 # StrokeResult.status -> its /diagnostics counter.
@@ -105,13 +137,14 @@ def check_values(*, values: dict) -> None:
 
 
 def flight_parts(*, values: dict) -> dict:
-    """The rig model, both wing servos and the wing limits for parameter ``values`` (ValueError if invalid).
+    """The rig model, both wing servos, the wing limits and the mode for parameter ``values`` (ValueError if invalid).
 
     Returns
     -------
     dict
-        ``rig`` (RigSimulator), ``servo_right``, ``servo_left`` (IdealServo or LagServo) and ``limits``
-        (JointLimits [rad], both wings): the keyword arguments of :class:`RigFlight` and :meth:`RigFlight.reconfigure`.
+        ``rig`` (RigSimulator, with its bearing friction), ``servo_right``, ``servo_left`` (IdealServo or LagServo),
+        ``limits`` (JointLimits [rad], both wings), ``trial_from_rest``, ``preposition_speed`` [rad/s] and
+        ``settle_time`` [s]: the keyword arguments of :class:`RigFlight` and :meth:`RigFlight.reconfigure`.
     """
     def servo():
         if values["servo_model"] == "ideal":
@@ -120,9 +153,12 @@ def flight_parts(*, values: dict) -> dict:
                         max_accel=values["servo_max_accel"], dead_time=values["servo_dead_time"])
 
     rig = RigSimulator(params=ModelParams(c_star=values["c_star"], i_star=values["i_star"], u_star=values["u_star"]),
-                       stroke_duration=values["stroke_duration"])
+                       stroke_duration=values["stroke_duration"], bearing_viscous=values["bearing_viscous"],
+                       bearing_coulomb=values["bearing_coulomb"])
     return {"rig": rig, "servo_right": servo(), "servo_left": servo(),
-            "limits": JointLimits(low=values["wing_min"], high=values["wing_max"])}
+            "limits": JointLimits(low=values["wing_min"], high=values["wing_max"]),
+            "trial_from_rest": values["trial_from_rest"], "preposition_speed": values["preposition_speed"],
+            "settle_time": values["settle_time"]}
 
 
 def sensor_from(*, values: dict) -> RollSensor:
@@ -175,6 +211,7 @@ class SimNode(Node):
         self.create_timer(0.001 if self._fast else self._dt, self._on_fast_timer if self._fast else self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f"sim ready: {self._values['time_mode']} mode, {self._values['servo_model']} servos, "
+                               f"{'trials from rest' if self._values['trial_from_rest'] else 'continuous'}, "
                                f"physics {self._values['physics_rate']:.0f} Hz, at most "
                                f"{self._values['max_queued_strokes']} strokes queued")
 
@@ -341,6 +378,7 @@ class SimNode(Node):
                 ("strokes_queued", self._flight.queued), ("max_queued_strokes", self._values["max_queued_strokes"]),
                 ("sim_time", f"{self._sim_time:.3f}"),
                 ("time_mode", self._values["time_mode"]), ("servo_model", self._values["servo_model"]),
+                ("trial_from_rest", str(self._values["trial_from_rest"]).lower()),
                 # The physics timer's callback-to-callback wall periods over the last timer_window_s (in fast mode
                 # the timer only slices the work, so these say little there).
                 ("timer_rate_hz", f"{timer['rate']:.2f}"), ("timer_period_p50_ms", f"{timer['p50']:.4f}"),

@@ -23,6 +23,7 @@ from support import REPO
 pytestmark = pytest.mark.ros
 CAL_DIR = REPO / "launch_scripts" / "calibration"
 CAL = {name: load_calibration(CAL_DIR / f"{name}.yaml") for name in ("maestro", "dynamixel")}
+PREPOSITION_SPEED = 1.0  # rad/s: the driver's default, the speed of every move to the safe pose
 BAUD = {"maestro": 115200, "dynamixel": 1_000_000}
 
 
@@ -152,10 +153,11 @@ def test_lifecycle_stream_watchdog_unplug_estop_deactivate(start_driver, backend
         assert list(driver.joints.messages[-1].name) == ["right_wing_flap", "left_wing_flap"]
         assert all(math.isfinite(v) for v in driver.joints.messages[-1].position)
         assert driver.states.messages[-1].source == "hardware"
-        # Watchdog: the stream stops -> safe pose within watchdog_timeout (+ the ramp at the speed limit).
+        # Watchdog: the stream stops -> safe pose within watchdog_timeout (+ the ramp at preposition_speed, never
+        # at the speed limit).
         stopped = time.monotonic()
         assert driver.wait(lambda: max(abs(a) for a in angles(emu)) < 1e-3, 3.0), angles(emu)
-        ramp = max(abs(cal.right.max_angle), 0.8) / min(cal.right.max_speed, cal.left.max_speed)
+        ramp = max(abs(cal.right.max_angle), 0.8) / min(PREPOSITION_SPEED, cal.right.max_speed, cal.left.max_speed)
         assert time.monotonic() - stopped < 0.1 + ramp + 0.3
         # Unplug: reported as ERROR / link down; replug: streaming resumes without a restart.
         emu.unplug()
@@ -281,6 +283,15 @@ def test_topics_follow_the_lifecycle_and_every_refusal_is_answered_and_counted(s
                            and driver.diag_value("profiles_without_stroke") == "1"
                            and driver.diag_value("profiles_refused") == "2", 5.0), driver.diag()
         assert driver.result_for(3, 0.5) is None
+        # One out-of-range pair (clamped to 2.9 rad, then slowed to 8 rad/s), held until the watchdog (0.1 s, about
+        # 50 re-sends at 500 Hz): counted once when it arrived, as the sim counts it; then the slow way to the safe pose
+        # at preposition_speed is never shortened by the limiter.
+        assert driver.diag_value("setpoints_clamped") == driver.diag_value("setpoints_rate_limited") == "0"
+        driver.stream(5.0, 0.1)
+        assert driver.wait(lambda: driver.diag_value("setpoints_clamped") != "0"
+                           and driver.diag_value("phase") == "idle", 5.0), driver.diag()
+        assert driver.diag_value("setpoints_clamped") == driver.diag_value("setpoints_rate_limited") == "1", \
+            driver.diag()
         # Deactivate: silent again; cleanup: the publishers are gone.
         assert driver.transition("deactivate")
         driver.wait(lambda: False, 0.3)

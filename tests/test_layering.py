@@ -19,9 +19,10 @@ ALLOWED = {
     "hardware": {"model", "domain"},
     "emulators": {"model", "domain", "sim", "hardware"},
     "harness": {"model", "domain", "sim"},
+    "control": {"model", "domain"},
 }
 # Rooms that run without ROS: no rclpy, no generated interfaces (rosidl), no launch.
-ROS_FREE = ("model", "domain", "sim", "hardware", "emulators")
+ROS_FREE = ("model", "domain", "sim", "hardware", "emulators", "control")
 ROS_MODULES = ("rclpy", "rosidl_runtime_py", "launch", "launch_ros", "rollflap_ros.msg", "rollflap_ros.srv")
 
 

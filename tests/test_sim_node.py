@@ -15,6 +15,7 @@ from std_srvs.srv import Trigger
 
 from rollflap_ros.model.dynamics import simulate
 from rollflap_ros.model.params import ModelParams
+from rollflap_ros.model.return_stroke import plan_return
 from rollflap_ros.model.zero_momentum import solve_peak_times
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from support import Collector, installed_executable, spin_until
@@ -238,3 +239,40 @@ def test_bad_setpoints_are_rejected_or_clamped_counted_and_reported(start_sim):
     assert np.all(np.isfinite(positions))
     assert positions.max() <= 2.0 + 1e-12 and positions.min() >= math.radians(-10.0) - 1e-12
     assert rig.process.proc.poll() is None
+
+
+def with_return(profile: DownstrokeProfile, *, duration: float = 0.12) -> DownstrokeProfile:
+    """``profile`` with the zero-momentum return plan_return makes for it (the longer wing back in ``duration`` s)."""
+    back = plan_return(params=PARAMS, stroke_duration=profile.stroke_duration, profile=profile.profile,
+                       sweep_right=profile.sweep_right, sweep_left=profile.sweep_left, duration=duration)
+    assert back.feasible, back.reason
+    profile.return_duration_right, profile.return_duration_left = back.duration_right, back.duration_left
+    profile.predicted_return_roll, profile.predicted_return_roll_rate = back.predicted_roll, back.predicted_roll_rate
+    return profile
+
+
+def test_a_continuous_sim_keeps_the_roll_across_two_profiles_and_flies_their_returns(start_sim):
+    rig = start_sim("trial_from_rest:=false")
+    n = len(rig.diagnostics)
+    assert rig.wait(lambda: len(rig.diagnostics) > n, 10.0), rig.process.output()
+    assert {kv.key: kv.value for kv in diagnostics_status(rig).values}["trial_from_rest"] == "false"
+
+    def roll_after(result: StrokeResult) -> float:
+        # The latest roll_state, a few after the result: the body is at rest there (zero-momentum return).
+        count = len(rig.states)
+        assert rig.wait(lambda: len(rig.states) > count + 5, 5.0), rig.process.output()
+        return rig.states.messages[-1].roll
+
+    cycles = 0.0
+    for command_id in (31, 32):
+        profile = with_return(reference_profile(command_id, 60.0, 120.0))
+        result = rig.fly(profile)
+        assert (result.command_id, result.status) == (command_id, "flown")
+        # Each stroke's roll is measured from its own start; its return adds the predicted roll and ends at rest.
+        assert abs(math.degrees(result.flown_roll - profile.predicted_roll)) <= 0.05
+        assert abs(math.degrees(result.return_roll - profile.predicted_return_roll)) <= 0.05
+        assert abs(result.return_roll_rate) <= 0.05  # rad/s
+        cycles += result.flown_roll + result.return_roll
+        # /roll_state keeps the running total: not re-centred between the profiles.
+        assert abs(math.degrees(roll_after(result) - cycles)) <= 0.05
+    assert abs(math.degrees(cycles)) > 15.0  # two cycles of about -11.5 deg each

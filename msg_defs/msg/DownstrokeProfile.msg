@@ -40,6 +40,20 @@ float64 predicted_roll
 # Body roll rate at the end of the stroke [rad/s] (about zero when feasible: momentum arrested).
 float64 predicted_roll_rate
 
+# The return stroke that brings both wings back to the stroke-start pose after the down-stroke, so that the next
+# stroke starts where this one started. Each wing moves back over its own duration [s], with the profile's shape
+# and its peak speed at half that duration; the two durations are chosen so that the return leaves the body at rest
+# (zero momentum, in the planning model). Both 0: no return is planned, and a continuous rig (the driver, the sim
+# unless trial_from_rest) brings the wings back at its preposition_speed, which rolls the body by an amount nobody
+# predicted. The planner's answers to /roll_command plan none; roll_controller plans one for every stroke it flies.
+float64 return_duration_right
+float64 return_duration_left
+# Roll the return stroke adds [rad] and the roll rate it leaves [rad/s], predicted by the same model (NaN when none
+# is planned). A return undoes much of the down-stroke's roll: the stroke and its return together roll the body by
+# predicted_roll + predicted_return_roll.
+float64 predicted_return_roll
+float64 predicted_return_roll_rate
+
 # Both wings' joint angles over the stroke, joints "right_wing_flap" and "left_wing_flap" [rad], down-stroke
 # positive, measured from the start of the stroke; time_from_start [s] from the stroke start. Velocities [rad/s]
 # and accelerations [rad/s^2] are filled too. Sampled at the planner's trajectory_rate, both ends included, with at

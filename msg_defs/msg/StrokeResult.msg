@@ -44,3 +44,10 @@ uint32 setpoints_clamped
 # Setpoints shortened by the calibrated servo speed limit during this stroke (hardware only; 0 in the sim). Non-zero
 # means the servos were sent a slower stroke than planned: lower the planner's max_wing_speed to the calibration's.
 uint32 setpoints_rate_limited
+
+# The return stroke after the down-stroke, when the rig flew one (a continuous rig; NaN in the sim's
+# trial_from_rest mode or when the stroke was not flown to its end): the roll it added [rad], measured from the end of
+# the down-stroke, and the body's roll rate when it ended [rad/s]. A rig that flies a return publishes this result
+# when the return has ended.
+float64 return_roll
+float64 return_roll_rate

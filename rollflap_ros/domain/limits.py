@@ -18,6 +18,11 @@ PAIR, as in StrokeResult:
 
 A pair both clamped and rate-limited counts once in each.
 
+A pair that is held and sent again and again (a streamed setpoint, re-sent at every stream tick until the next one
+arrives) counts once, when it arrives, as on the sim, which checks a streamed pair only then:
+:meth:`SetpointLimiter.check` counts its angle verdict on arrival, and its re-sends pass :meth:`SetpointLimiter.limit`
+inside :meth:`SetpointLimiter.counting`, which limits as always but counts only what the caller has not counted yet.
+
 :data:`WING_RANGE` is the rig's wing joint range, the one source of it: the sim's ``wing_min``/``wing_max``
 defaults, the URDF's joint limits (``launch_scripts/rollflap_rig.urdf``), ``launch_scripts/rollflap.yaml`` and the
 rig's calibration (``launch_scripts/calibration/rig.yaml``) carry it; ``tests/domain/test_limits.py`` checks that
@@ -25,7 +30,9 @@ they do (docs/architecture.md, "Joint limits").
 """
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 # The rig's wing joint range [rad], down-stroke positive from the stroke-start pose: 10 deg of room above the start
@@ -121,6 +128,7 @@ class SetpointLimiter:
         self.nonfinite_count = 0
         self.angle_clamp_count = 0
         self.rate_limit_count = 0
+        self._counting = (True, True, True)  # which of the three counters limit() counts in (see counting())
 
     @property
     def joints(self) -> tuple[JointLimits, JointLimits]:
@@ -153,6 +161,43 @@ class SetpointLimiter:
             self._last[index] = clamped
         return LimitedSetpoint(self._last[0], self._last[1], **flags)
 
+    def check(self, *, right: float, left: float) -> LimitedSetpoint:
+        """Count a requested pair's angle verdict once, as :meth:`limit` would, without taking a step.
+
+        For a pair that is held and re-sent (a streamed setpoint): it counts here, when it arrives, and its re-sends
+        go through :meth:`limit` inside :meth:`counting` without counting again. :attr:`last` does not change.
+
+        Parameters
+        ----------
+        right, left
+            Requested joint angles in rad, down-stroke positive. Any float, including NaN/inf.
+
+        Returns
+        -------
+        LimitedSetpoint
+            ``nonfinite`` (then the angles are :attr:`last`, what the joints hold) or the angles clamped into the
+            limits, ``angle_clamped`` if that changed one; never ``rate_limited`` (no step is taken).
+        """
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (right, left)):
+            self.nonfinite_count += 1
+            return LimitedSetpoint(self._last[0], self._last[1], nonfinite=True)
+        clamped = tuple(joint.clamp(float(value)) for joint, value in zip(self._joints, (right, left)))
+        angle_clamped = clamped != (right, left)
+        self.angle_clamp_count += angle_clamped
+        return LimitedSetpoint(clamped[0], clamped[1], angle_clamped=angle_clamped)
+
+    @contextlib.contextmanager
+    def counting(self, *, nonfinite: bool = True, angle_clamped: bool = True,
+                 rate_limited: bool = True) -> Iterator[SetpointLimiter]:
+        """Within the ``with`` block, :meth:`limit` limits every pair as always but counts only in the counters
+        asked for (True): for re-sends of a pair that was counted already (:meth:`check`). Yields the limiter."""
+        before = self._counting
+        self._counting = (bool(nonfinite), bool(angle_clamped), bool(rate_limited))
+        try:
+            yield self
+        finally:
+            self._counting = before
+
     def limit(self, *, right: float, left: float, dt: float | None = None) -> LimitedSetpoint:
         """Limit a requested setpoint pair.
 
@@ -183,7 +228,7 @@ class SetpointLimiter:
         values = (right, left)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
             # One bad angle and the pair means nothing: both joints hold their last good angle.
-            self.nonfinite_count += 1
+            self.nonfinite_count += self._counting[0]
             return LimitedSetpoint(self._last[0], self._last[1], nonfinite=True)
         clamped_any = rated_any = False
         for index, (joint, value) in enumerate(zip(self._joints, values)):
@@ -200,6 +245,6 @@ class SetpointLimiter:
             rated_any |= step != clamped - previous
             # previous and clamped are both inside the limits, so the stepped value is too.
             self._last[index] = joint.clamp(previous + step)
-        self.angle_clamp_count += clamped_any
-        self.rate_limit_count += rated_any
+        self.angle_clamp_count += clamped_any and self._counting[1]
+        self.rate_limit_count += rated_any and self._counting[2]
         return LimitedSetpoint(self._last[0], self._last[1], angle_clamped=clamped_any, rate_limited=rated_any)

@@ -10,17 +10,19 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from rollflap_ros.domain.stroke import Stroke
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke
 
 
 @dataclass(frozen=True)
 class StrokeTicket:
-    """A stroke to fly and what the planner said about it."""
+    """A stroke to fly, the return stroke planned after it (None: none planned), and what the planner said."""
 
     stroke: Stroke
     command_id: int = 0
     requested_roll: float = math.nan
     predicted_roll: float = math.nan
+    return_stroke: ReturnStroke | None = None
+    predicted_return_roll: float = math.nan
 
 
 # What became of a stroke (StrokeResult.status): ran to its end, cut short, never started, replaced in the queue.
@@ -32,6 +34,8 @@ class StrokeOutcome:
     """What one stroke achieved; angles in rad from the stroke start, rates in rad/s.
 
     ``status`` is one of FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, with ``reason`` saying why when not FLOWN.
+    ``return_roll`` is the roll the return stroke after it added (from the down-stroke's end) and
+    ``return_roll_rate`` the roll rate when the return ended; NaN when the rig flew no return.
     """
 
     ticket: StrokeTicket
@@ -43,6 +47,8 @@ class StrokeOutcome:
     setpoints_rate_limited: int = 0
     status: str = FLOWN
     reason: str = ""
+    return_roll: float = math.nan
+    return_roll_rate: float = math.nan
 
     @classmethod
     def not_flown(cls, *, ticket: StrokeTicket, status: str, reason: str) -> "StrokeOutcome":

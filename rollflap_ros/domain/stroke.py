@@ -77,3 +77,74 @@ class Stroke:
         angle, rate, _ = wing_motion(profile=self.profile, sweep=self._sweeps.reshape((2,) + (1,) * tau.ndim),
                                      peak=self._peaks.reshape((2,) + (1,) * tau.ndim), tau=tau)
         return angle[0], angle[1], rate[0] / self.duration, rate[1] / self.duration
+
+
+# Peak-speed time of each wing on its way back, as a fraction of its own return duration: a symmetric stroke.
+RETURN_PEAK = 0.5
+
+
+@dataclass(frozen=True)
+class ReturnStroke:
+    """Both wings back from a down-stroke's end pose to the stroke-start pose, each over its own duration.
+
+    Wing i moves from its sweep Δφ_i back to 0 over ``duration_i`` seconds with the kinematics family's shape and its
+    peak speed at ``RETURN_PEAK`` of that duration; both start at t = 0 and the shorter one then rests at 0. Which
+    durations leave the body at rest is the model's business (:mod:`rollflap_ros.model.return_stroke`).
+
+    Attributes
+    ----------
+    profile : str
+        Kinematics family ("triangular" or "smooth"), as the down-stroke's.
+    sweep_right, sweep_left : float
+        Sweeps Δφ in rad of the down-stroke this returns from, in [0, MAX_SWEEP].
+    duration_right, duration_left : float
+        Each wing's return duration in s, within STROKE_DURATION_RANGE.
+
+    Raises
+    ------
+    ValueError
+        A field is out of its range (the message names the field, its range and the value).
+    """
+
+    profile: str
+    sweep_right: float
+    sweep_left: float
+    duration_right: float
+    duration_left: float
+
+    def __post_init__(self) -> None:
+        validate_profile(self.profile)
+        for name in ("sweep_right", "sweep_left"):
+            checks.within(name, getattr(self, name), 0.0, MAX_SWEEP, unit="rad")
+        for name in ("duration_right", "duration_left"):
+            checks.within(f"return {name}", getattr(self, name), *STROKE_DURATION_RANGE, unit="s")
+        object.__setattr__(self, "_sweeps", np.array([self.sweep_right, self.sweep_left]))
+        object.__setattr__(self, "_durations", np.array([self.duration_right, self.duration_left]))
+
+    @property
+    def duration(self) -> float:
+        """Time [s] until both wings are back: the longer of the two return durations."""
+        return max(self.duration_right, self.duration_left)
+
+    @property
+    def kinks(self) -> tuple[float, ...]:
+        """Times [s] inside the return where a wing's acceleration jumps (peak speed, the shorter wing's stop)."""
+        times = {RETURN_PEAK * d for d in (self.duration_right, self.duration_left)}
+        times.add(min(self.duration_right, self.duration_left))
+        return tuple(sorted(t for t in times if 0.0 < t < self.duration))
+
+    def wings(self, *, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Both wings' joint angles [rad] and rates [rad/s] at times ``t`` [s] from the return's start.
+
+        Angles are from the stroke-start pose (the down-stroke's convention): Δφ_i at t = 0, 0 once wing i is back;
+        rates are negative on the way back. Times outside a wing's [0, duration_i] are held at the nearest end.
+        """
+        t = np.asarray(t, dtype=float)
+        shape = (2,) + (1,) * t.ndim
+        durations = self._durations.reshape(shape)
+        tau = np.clip(t / durations, 0.0, 1.0)
+        angle, rate, _ = wing_motion(profile=self.profile, sweep=self._sweeps.reshape(shape),
+                                     peak=np.full(shape, RETURN_PEAK), tau=tau)
+        back = self._sweeps.reshape(shape) - angle
+        speed = -rate / durations
+        return back[0], back[1], speed[0], speed[1]

@@ -7,19 +7,31 @@ its stream timer and :meth:`SetpointStreamer.take_stats` from its diagnostics ti
 they return into messages. Every time is host monotonic time in s; angles are rad (wings down-stroke positive, roll
 REP 103), rates rad/s.
 
-Per tick: while active, the player's setpoint (the safe pose when it has none: watchdog, at the calibrated speed
-limit); after :meth:`deactivate`, one step towards the safe pose at ``park_speed`` until a sent setpoint equals it
-("parking"); otherwise, with the e-stop latched or the link not connected, nothing. Every setpoint passes the
-backend's limiter (angle and speed limits): nothing ever jumps to the safe pose.
+Per tick: while active, the player's setpoint, or, when it has none (the watchdog), one step towards the safe pose
+at ``park_speed``; after :meth:`deactivate`, one step towards the safe pose at ``park_speed`` until a sent setpoint
+equals it ("parking"); otherwise, with the e-stop latched or the link not connected, nothing. ``park_speed`` is the
+player's ``preposition_speed`` unless given, and never above the calibrated speed limit: the wings are never flung
+to the safe pose (at the rig's 60 rad/s limit that spun the body at about -3.9 rad/s). Only the e-stop stops at once,
+by sending nothing. Every setpoint passes the backend's limiter (angle and speed limits).
 
 What becomes of each stroke (:class:`~rollflap_ros.domain.outcome.StrokeOutcome`, one per stroke, never none):
 
-* FLOWN: it ran to its end and ``result_delay`` later its result is released by :meth:`SetpointStreamer.tick`.
-* INTERRUPTED: it had started and was cut short: the e-stop or deactivation (returned by :meth:`estop`,
-  :meth:`deactivate`, :meth:`close`), or the link was lost or the device re-handshaked (a reconnect, a restart)
-  before its result was due (released by the next :meth:`tick`). ``flown_roll`` is the roll up to the cut within
-  one device session, NaN when the stroke spans two sessions (the roll encoder restarted with the device).
+* FLOWN: it ran to its end and ``result_delay`` later its result is released by :meth:`SetpointStreamer.tick`. A
+  stroke whose ticket plans a return stroke ends with the return: ``flown_roll`` and ``final_roll_rate`` are read
+  ``result_delay`` after the down-stroke's end, ``return_roll`` (from then) and ``return_roll_rate``
+  ``result_delay`` after the return's end, when the result is released. Without a return both are NaN.
+* INTERRUPTED: it had started and was cut short, down-stroke or return: the e-stop or deactivation (returned by
+  :meth:`estop`, :meth:`deactivate`, :meth:`close`), or the link was lost or the device re-handshaked (a reconnect,
+  a restart) before its result was due (released by the next :meth:`tick`); a cut return says so in the reason.
+  ``flown_roll`` is the roll up to the cut within one device session (a cut return: the down-stroke's, and
+  ``return_roll`` the return's up to the cut, once the down-stroke's end was read), NaN when the stroke spans two
+  sessions (the roll encoder restarted with the device).
 * REFUSED: it had not started when the e-stop, deactivation or close dropped it.
+
+Counting (:class:`~rollflap_ros.domain.limits.SetpointLimiter`, per pair): a streamed pair counts once, when it
+arrives (:meth:`stream`: rejected or clamped, as the sim's check counts it), and at most once as rate-limited, at
+the first of its re-sends that the speed limit shortens; a held pair re-sent at every tick does not count again. A
+stroke's counters count its own setpoints, from its first to the last of its return, never a streamed pair's.
 """
 from __future__ import annotations
 
@@ -54,15 +66,17 @@ class TickReport:
         The limited setpoint pair [rad] streamed this tick, or None if nothing was (inactive and parked, e-stop
         latched, link not connected).
     events
-        The player's stroke events of this tick ("started", "finished").
+        The player's stroke events of this tick ("started", "finished", "returned").
     results
         Strokes whose ``result_delay`` ran out this tick (FLOWN), and strokes cut short since the previous tick by a
         lost link or a new device session (INTERRUPTED). ``flown_roll`` [rad] is the roll at release minus the roll
         at the stroke's start (NaN without a roll encoder), ``roll_error`` flown minus predicted, ``final_roll_rate``
-        [rad/s] the rate at release; the setpoint counters count the stroke's own setpoints, from its first to its
-        last. ``max_wing_tracking_error`` [rad] is the largest |commanded - measured| wing angle over the telemetry
-        that arrived from the stroke's first setpoint to its result, each sample against the setpoint sent last
-        before it (so it includes the feedback path's delay); NaN where the device measures no position (Maestro).
+        [rad/s] the rate at release; with a return stroke both are read ``result_delay`` after the down-stroke's end
+        instead, and ``return_roll`` [rad] (the roll at release minus that roll) and ``return_roll_rate`` [rad/s] at
+        release. The setpoint counters count the stroke's own setpoints, from its first to its last (its return's).
+        ``max_wing_tracking_error`` [rad] is the largest |commanded - measured| wing angle over the telemetry that
+        arrived from the stroke's first setpoint to its result, each sample against the setpoint sent last before it
+        (so it includes the feedback path's delay); NaN where the device measures no position (Maestro).
     telemetry
         The device's latest telemetry after this tick's poll, or None if none arrived since the handshake.
     frames
@@ -104,9 +118,11 @@ class StreamStats:
 class _Book:
     """One started stroke, from its first setpoint to its outcome.
 
-    ``start_roll`` [rad] and the limiter's (nonfinite, clamp, rate-limit) ``counts`` at the start; the device
+    ``start_roll`` [rad] and the stroke's (nonfinite, clamp, rate-limit) ``counts`` at the start; the device
     ``session`` and link ``disconnects`` it started in; ``max_error`` [rad] the largest tracking error so far (NaN
-    until a measured sample); once finished, ``due`` [s] and the ``end_counts``.
+    until a measured sample); while its return flies, ``returning``, and ``down_due`` [s], when the down-stroke's end
+    is read (``down_roll`` [rad], ``down_rate`` [rad/s], ``down_read``); once finished (after its return, if any),
+    ``due`` [s] and the ``end_counts``.
     """
 
     ticket: StrokeTicket
@@ -115,6 +131,11 @@ class _Book:
     session: int
     disconnects: int
     max_error: float = math.nan
+    returning: bool = False
+    down_due: float = math.inf
+    down_roll: float = math.nan
+    down_rate: float = math.nan
+    down_read: bool = False
     due: float = math.inf
     end_counts: tuple[int, int, int] | None = None
     closed: bool = field(default=False)
@@ -135,16 +156,17 @@ class SetpointStreamer:
         How long after a stroke finishes its result waits for telemetry, s (>= 0): the roll encoder reports the end
         of the stroke a little after the last setpoint goes out.
     park_speed
-        Wing speed on the way to the safe pose after :meth:`deactivate` and in :meth:`close`, rad/s (> 0); None for
-        the calibrated speed limit. The limiter caps it at the speed limit either way.
+        Wing speed of every move to the safe pose, rad/s (> 0): the watchdog's, after :meth:`deactivate` and in
+        :meth:`close`; None for the player's ``preposition_speed``. Never above the calibrated speed limit (the
+        lower of the two joints'), so the limiter never has to shorten these steps.
     clock
         Monotonic clock, s: stamps the moment a stroke's first setpoint has been written, for the latency figure.
 
     Attributes
     ----------
     inputs_rejected
-        Streamed setpoint pairs with a non-finite angle (:meth:`stream`); each reaches the limiter, which rejects the
-        pair and holds both joints' last good angles.
+        Streamed setpoint pairs with a non-finite angle (:meth:`stream`), active or not; while active each is also
+        counted once by the limiter (rejected), which holds both joints' last good angles whenever it is re-sent.
     """
 
     def __init__(self, *, backend: ServoBackend, player: StrokePlayer, period: float, result_delay: float,
@@ -171,6 +193,9 @@ class SetpointStreamer:
         self._last_sent: tuple[float, float] | None = None
         self._books_at_send: list[_Book] = []
         self._last_telemetry: Telemetry | None = None
+        # What the limiter counted for streamed pairs (rejected, clamped, rate-limited): left out of every stroke's.
+        self._stream_counts = [0, 0, 0]
+        self._stream_rate_counted = False  # the held streamed pair has counted as rate-limited once already
         self.inputs_rejected = 0
 
     # ---- state ------------------------------------------------------------------------------
@@ -217,7 +242,8 @@ class SetpointStreamer:
         reason
             Why: the reason of the outcomes of the strokes this cuts.
         park_speed
-            Wing speed to park at this time, rad/s (> 0); None for the streamer's ``park_speed``.
+            Wing speed to park at this time, rad/s (> 0); None for the streamer's ``park_speed``. Never above the
+            calibrated speed limit.
 
         Returns
         -------
@@ -283,7 +309,7 @@ class SetpointStreamer:
         for _ in range(max(1, math.ceil(timeout / self._period))):
             if backend.at_safe_pose() or not self.can_move:
                 return
-            backend.step_to_safe_pose(dt=self._period, speed=self._park_speed_now)
+            backend.step_to_safe_pose(dt=self._period, speed=self._safe_pose_speed(self._park_speed_now))
             if backend.at_safe_pose():
                 return
             sleep(self._period)
@@ -301,13 +327,19 @@ class SetpointStreamer:
     def stream(self, *, right: float, left: float, now: float) -> bool:
         """A streamed wing setpoint pair [rad] at ``now`` [s]; False (and dropped) if not active.
 
-        A pair with a non-finite angle counts in :attr:`inputs_rejected` (active or not); the limiter rejects it and
-        holds both joints' last good angles.
+        A pair with a non-finite angle counts in :attr:`inputs_rejected` (active or not). An accepted pair is
+        counted by the limiter here, once (rejected: a NaN/inf angle, then both joints hold their last good angles;
+        or clamped), as the sim counts a streamed pair when it arrives; its re-sends at the following ticks are
+        limited but not counted again (rate-limited at most once).
         """
         if not (math.isfinite(right) and math.isfinite(left)):
             self.inputs_rejected += 1
         if not self._active:
             return False
+        verdict = self.backend.limiter.check(right=right, left=left)
+        self._stream_counts[0] += verdict.nonfinite
+        self._stream_counts[1] += verdict.angle_clamped
+        self._stream_rate_counted = False
         self._player.stream(right=right, left=left, now=now)
         return True
 
@@ -324,6 +356,7 @@ class SetpointStreamer:
         sent, events = None, ()
         if self.can_move and (self._active or self._parking):
             sent, events = self._stream(now=now, dt=max(dt, _MIN_DT))
+        self._read_down_ends(now=now)
         results = tuple(self._cut) + self._release_due(now=now)
         self._cut = []
         return TickReport(sent=sent, events=events, results=results, telemetry=backend.read_telemetry(),
@@ -340,26 +373,46 @@ class SetpointStreamer:
         for event in events:
             if event.kind == "started":
                 self._start(event.ticket)
-        if setpoint is not None:
+        if setpoint is not None and self._player.phase is Phase.STREAMING:
+            sent = self._send_streamed(setpoint, dt=dt, now=now)
+        elif setpoint is not None:
             sent = backend.send_setpoints(right=setpoint[0], left=setpoint[1], dt=dt, sample_time=now)
-        elif self._active:
-            # Watchdog: head for the safe pose through the same limiter (angle and speed limits).
-            safe = backend.calibration.safe_pose
-            sent = backend.send_setpoints(right=safe[0], left=safe[1], dt=dt, sample_time=now)
         else:
-            sent = backend.step_to_safe_pose(dt=dt, speed=self._park_speed_now, sample_time=now)
+            # Watchdog (active) or parking (inactive): a slow step towards the safe pose, never a fling.
+            speed = self._safe_pose_speed(self._park_speed if self._active else self._park_speed_now)
+            sent = backend.step_to_safe_pose(dt=dt, speed=speed, sample_time=now)
         for event in events:
             if event.kind == "started":
                 arrival = self._arrivals.pop(id(event.ticket), None)
                 if arrival is not None:
                     self._latencies.append(self._clock() - arrival)
-            else:
+            elif event.kind == "finished" and event.ticket.return_stroke is not None:
+                self._returning(event.ticket, now=now)
+            else:  # "finished" without a return, or "returned"
                 self._finish(event.ticket, now=now)
         self._last_sent = (sent.right, sent.left)
         self._books_at_send = ([self._flying] if self._flying is not None else []) + list(self._pending)
         if self._parking and backend.at_safe_pose():
             self._parking = False
         return sent, tuple(events)
+
+    def _send_streamed(self, setpoint: tuple[float, float], *, dt: float, now: float) -> LimitedSetpoint:
+        """Re-send the held streamed pair: limited as every setpoint, counted only as rate-limited, and that once
+        (it was counted as rejected or clamped when it arrived, :meth:`stream`)."""
+        limiter = self.backend.limiter
+        with limiter.counting(nonfinite=False, angle_clamped=False, rate_limited=not self._stream_rate_counted):
+            sent = self.backend.send_setpoints(right=setpoint[0], left=setpoint[1], dt=dt, sample_time=now)
+        if sent.rate_limited and not self._stream_rate_counted:
+            self._stream_rate_counted = True
+            self._stream_counts[2] += 1
+        return sent
+
+    def _safe_pose_speed(self, speed: float | None) -> float:
+        """The wing speed [rad/s] of a move to the safe pose: ``speed`` (None: the player's preposition_speed), at
+        most the calibrated speed limit."""
+        speeds = [self._player.preposition_speed if speed is None else speed]
+        speeds += [joint.max_speed for joint in self.backend.limiter.joints if joint.max_speed is not None]
+        return min(speeds)
 
     def _track_error(self) -> None:
         """Fresh measured telemetry against the setpoint sent last before it, for the strokes under way then."""
@@ -383,13 +436,16 @@ class SetpointStreamer:
         stats = backend.stats()
         down = backend.link_state is not LinkState.CONNECTED
         for book in books:
+            # A return's cut says so, in the sim's words ("during its return").
+            if book.end_counts is None:
+                what = "during its return" if book.returning else "during the stroke"
+            else:
+                what = f"before the {'return' if book.returning else 'stroke'}'s end was measured"
             if book.session != backend.session:
-                reason = ("device restarted or reconnected during the stroke (its roll spans two device sessions)"
-                          if book.end_counts is None else
-                          "device restarted or reconnected before the stroke's end was measured")
+                reason = (f"device restarted or reconnected {what}"
+                          + (" (its roll spans two device sessions)" if book.end_counts is None else ""))
                 self._cut.append(self._interrupted(book, reason=reason, same_session=False))
             elif down or book.disconnects != stats.disconnects:
-                what = "during the stroke" if book.end_counts is None else "before the stroke's end was measured"
                 self._cut.append(self._interrupted(book, reason=f"link lost {what}: {stats.last_error}",
                                                    same_session=True))
             else:
@@ -401,21 +457,40 @@ class SetpointStreamer:
                 self._pending.remove(book)
 
     def _start(self, ticket: StrokeTicket) -> None:
-        stats = self.backend.stats()
-        self._flying = _Book(ticket=ticket, start_roll=self._roll(),
-                             counts=(stats.nonfinite, stats.angle_clamps, stats.rate_limits),
-                             session=self.backend.session, disconnects=stats.disconnects)
+        self._flying = _Book(ticket=ticket, start_roll=self._roll(), counts=self._stroke_counts(),
+                             session=self.backend.session, disconnects=self.backend.stats().disconnects)
+
+    def _returning(self, ticket: StrokeTicket, *, now: float) -> None:
+        """The down-stroke ended and its return begins: its end is read ``result_delay`` from now."""
+        book = self._flying
+        if book is None or book.ticket is not ticket:  # not booked at its start (cannot happen through tick)
+            return
+        book.returning, book.down_due = True, now + self._result_delay
 
     def _finish(self, ticket: StrokeTicket, *, now: float) -> None:
         book = self._flying if self._flying is not None and self._flying.ticket is ticket else None
         self._flying = None
-        stats = self.backend.stats()
         if book is None:  # not booked at its start (cannot happen through tick; kept safe)
             book = _Book(ticket=ticket, start_roll=math.nan, counts=(0, 0, 0), session=self.backend.session,
-                         disconnects=stats.disconnects)
+                         disconnects=self.backend.stats().disconnects)
         book.due = now + self._result_delay
-        book.end_counts = (stats.nonfinite, stats.angle_clamps, stats.rate_limits)
+        book.end_counts = self._stroke_counts()
         self._pending.append(book)
+
+    def _read_down_ends(self, *, now: float) -> None:
+        """Read the roll and its rate for each stroke whose down-stroke ended ``result_delay`` ago (its return flies
+        or has flown): read as a result's roll is, by the latest telemetry once the delay is over."""
+        books = ([self._flying] if self._flying is not None else []) + self._pending
+        for book in books:
+            if not book.down_read and book.down_due <= now:
+                book.down_roll, book.down_rate, book.down_read = self._roll(), self._roll_rate(), True
+
+    def _stroke_counts(self) -> tuple[int, int, int]:
+        """The limiter's (rejected, clamped, rate-limited) counts without the streamed pairs': what a stroke's
+        counters are differences of, so that a streamed pair that arrives while a stroke flies is not the stroke's."""
+        stats = self.backend.stats()
+        totals = (stats.nonfinite, stats.angle_clamps, stats.rate_limits)
+        return tuple(total - streamed for total, streamed in zip(totals, self._stream_counts))
 
     def _release_due(self, *, now: float) -> tuple[StrokeOutcome, ...]:
         due = [book for book in self._pending if book.due <= now]
@@ -425,41 +500,49 @@ class SetpointStreamer:
         return self._release(due)
 
     def _release(self, books: list[_Book]) -> tuple[StrokeOutcome, ...]:
-        end_roll, end_rate = self._roll(), self._roll_rate()
         outcomes = []
         for book in books:
             book.closed = True
             rejected, clamped, rate_limited = self._counted(book)
+            flown, rate, return_roll, return_rate = self._measured(book)
             outcomes.append(StrokeOutcome(
-                ticket=book.ticket, flown_roll=end_roll - book.start_roll, final_roll_rate=end_rate,
-                max_wing_tracking_error=book.max_error, setpoints_rejected=rejected, setpoints_clamped=clamped,
-                setpoints_rate_limited=rate_limited, status=FLOWN))
+                ticket=book.ticket, flown_roll=flown, final_roll_rate=rate, max_wing_tracking_error=book.max_error,
+                setpoints_rejected=rejected, setpoints_clamped=clamped, setpoints_rate_limited=rate_limited,
+                status=FLOWN, return_roll=return_roll, return_roll_rate=return_rate))
         return tuple(outcomes)
 
     def _interrupted(self, book: _Book, *, reason: str, same_session: bool) -> StrokeOutcome:
         book.closed = True
         rejected, clamped, rate_limited = self._counted(book)
+        flown, rate, return_roll, return_rate = self._measured(book) if same_session else (math.nan,) * 4
         return StrokeOutcome(
-            ticket=book.ticket, flown_roll=self._roll() - book.start_roll if same_session else math.nan,
-            final_roll_rate=self._roll_rate() if same_session else math.nan, max_wing_tracking_error=book.max_error,
+            ticket=book.ticket, flown_roll=flown, final_roll_rate=rate, max_wing_tracking_error=book.max_error,
             setpoints_rejected=rejected, setpoints_clamped=clamped, setpoints_rate_limited=rate_limited,
-            status=INTERRUPTED, reason=reason)
+            status=INTERRUPTED, reason=reason, return_roll=return_roll, return_roll_rate=return_rate)
+
+    def _measured(self, book: _Book) -> tuple[float, float, float, float]:
+        """(flown_roll [rad], final_roll_rate [rad/s], return_roll [rad], return_roll_rate [rad/s]) of the stroke,
+        by the latest telemetry: once its down-stroke's end was read (a return flew or flies after it), the
+        down-stroke's roll from the start to then and the return's from then to now; otherwise the roll from the
+        start to now and NaN for the return."""
+        roll, rate = self._roll(), self._roll_rate()
+        if book.down_read:
+            return book.down_roll - book.start_roll, book.down_rate, roll - book.down_roll, rate
+        return roll - book.start_roll, rate, math.nan, math.nan
 
     def _counted(self, book: _Book) -> tuple[int, int, int]:
         """(rejected, clamped, rate-limited) setpoints of the stroke: from its start to its finish, or to now."""
-        if book.end_counts is not None:
-            end = book.end_counts
-        else:
-            stats = self.backend.stats()
-            end = (stats.nonfinite, stats.angle_clamps, stats.rate_limits)
+        end = book.end_counts if book.end_counts is not None else self._stroke_counts()
         return tuple(b - a for a, b in zip(book.counts, end))
 
     def _cut_all(self, reason: str) -> tuple[StrokeOutcome, ...]:
         """Outcomes of the flying stroke (INTERRUPTED) and of the strokes not started (REFUSED), cut for ``reason``."""
         outcomes = []
         if self._flying is not None:
-            outcomes.append(self._interrupted(self._flying, reason=reason,
-                                              same_session=self._flying.session == self.backend.session))
+            flying = self._flying
+            outcomes.append(self._interrupted(
+                flying, reason=f"{reason} during its return" if flying.returning else reason,
+                same_session=flying.session == self.backend.session))
             self._flying = None
         outcomes += [StrokeOutcome.not_flown(ticket=ticket, status=REFUSED,
                                              reason=f"{reason} before the stroke started")

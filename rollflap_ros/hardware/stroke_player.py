@@ -1,10 +1,14 @@
 """What the driver streams, tick by tick: planned strokes, streamed setpoints, or nothing (then the safe pose).
 
 A stroke starts from the wings' stroke-start pose: the player first brings the wings there slowly (at
-``preposition_speed``, so that the return after an asymmetric stroke hardly rolls the body, the aerodynamic torque
-growing with the square of the wing speed) and waits until the body has settled, then plays the stroke in real time,
-then holds its final pose. Streamed setpoints are passed through while they keep coming. When neither is fresh for
-``watchdog_timeout``, :meth:`StrokePlayer.setpoint` returns None: the caller sends the safe pose.
+``preposition_speed``, so that the way back after an asymmetric stroke hardly rolls the body, the aerodynamic torque
+growing with the square of the wing speed) and waits until the body has settled, then plays the stroke in real time.
+If the ticket plans a return stroke (:attr:`~rollflap_ros.domain.outcome.StrokeTicket.return_stroke`), the player
+plays it in real time right after the down-stroke, on the plan's time base (it starts at the down-stroke's planned
+end), and then holds the stroke-start pose (0, 0); without one it holds the down-stroke's final pose. Streamed
+setpoints are passed through while they keep coming (not while a stroke or its return flies). When neither is fresh
+for ``watchdog_timeout``, :meth:`StrokePlayer.setpoint` returns None: the caller moves the wings to the safe pose
+(slowly, :class:`~rollflap_ros.hardware.streamer.SetpointStreamer`).
 """
 from __future__ import annotations
 
@@ -21,15 +25,16 @@ class Phase(str, enum.Enum):
     IDLE = "idle"
     PREPOSITION = "preposition"
     FLYING = "flying"
+    RETURNING = "returning"
     HOLDING = "holding"
     STREAMING = "streaming"
 
 
 @dataclass(frozen=True)
 class StrokeEvent:
-    """A stroke started or finished at host time ``stamp`` [s]."""
+    """A stroke started, finished its down-stroke, or ended its return stroke at host time ``stamp`` [s]."""
 
-    kind: str  # "started" or "finished"
+    kind: str  # "started", "finished" (the down-stroke's end) or "returned" (the return stroke's end)
     ticket: StrokeTicket
     stamp: float
 
@@ -87,9 +92,9 @@ class StrokePlayer:
         return first + list(self._queue)
 
     def abort(self) -> StrokeTicket | None:
-        """Drop the flying stroke (its stream was cut: link lost, device restarted) and return it; queued strokes
-        stay, and the next one starts from the start pose as usual. None if no stroke is flying."""
-        if self.phase is not Phase.FLYING:
+        """Drop the flying stroke, down-stroke or return (its stream was cut: link lost, device restarted) and return
+        it; queued strokes stay, and the next one starts from the start pose as usual. None if no stroke is flying."""
+        if self.phase not in (Phase.FLYING, Phase.RETURNING):
             return None
         ticket, self._active, self.phase = self._active, None, Phase.IDLE
         return ticket
@@ -116,12 +121,28 @@ class StrokePlayer:
                 return tuple(q - min(max(q, -step), step) for q in position), events
         if self.phase is Phase.FLYING:
             stroke = self._active.stroke
-            q_r, q_l, _, _ = stroke.wings(t=now - self._since)
-            if now - self._since >= stroke.duration:
-                events.append(StrokeEvent("finished", self._active, now))
+            elapsed = now - self._since
+            if elapsed < stroke.duration:
+                q_r, q_l, _, _ = stroke.wings(t=elapsed)
+                return (float(q_r), float(q_l)), events
+            events.append(StrokeEvent("finished", self._active, now))
+            if self._active.return_stroke is None:
+                q_r, q_l, _, _ = stroke.wings(t=stroke.duration)
                 self._final = (float(q_r), float(q_l))
                 self._active, self.phase, self._since = None, Phase.HOLDING, now
-            return (float(q_r), float(q_l)), events
+                return self._final, events
+            # The return starts where the down-stroke ends, at its planned end: a late tick does not delay it.
+            self.phase, self._since = Phase.RETURNING, self._since + stroke.duration
+        if self.phase is Phase.RETURNING:
+            back = self._active.return_stroke
+            elapsed = now - self._since
+            if elapsed < back.duration:
+                q_r, q_l, _, _ = back.wings(t=elapsed)
+                return (float(q_r), float(q_l)), events
+            events.append(StrokeEvent("returned", self._active, now))
+            self._final = (0.0, 0.0)  # the stroke-start pose, where the return ends
+            self._active, self.phase, self._since = None, Phase.HOLDING, now
+            return self._final, events
         if self._streamed is not None and now - self._streamed_at < self.watchdog_timeout:
             self.phase = Phase.STREAMING
             return self._streamed, events

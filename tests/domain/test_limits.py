@@ -46,6 +46,35 @@ def test_clamped_and_rate_limited_count_once_per_pair_however_many_joints():
     assert out.right == pytest.approx(0.15 + 10.0 * 0.02) and counts(lim) == (0, 1, 2)
 
 
+def test_check_counts_a_pairs_angle_verdict_once_and_moves_nothing():
+    joint = JointLimits(low=-1.0, high=1.0, max_speed=10.0)
+    lim = SetpointLimiter(joints=(joint, joint))
+    lim.limit(right=0.05, left=-0.05, dt=0.01)
+    out = lim.check(right=5.0, left=0.5)
+    assert (out.right, out.left, out.angle_clamped, out.rate_limited, out.nonfinite) == (1.0, 0.5, True, False, False)
+    out = lim.check(right=math.nan, left=5.0)  # rejected whole: nothing else counted for it
+    assert (out.right, out.left, out.nonfinite, out.angle_clamped) == (0.05, -0.05, True, False)
+    out = lim.check(right=0.5, left=-1.0)  # on the limit: inside
+    assert not (out.angle_clamped or out.nonfinite)
+    assert counts(lim) == (1, 1, 0) and lim.last == (0.05, -0.05)
+
+
+def test_counting_limits_as_always_and_counts_only_what_is_asked():
+    joint = JointLimits(low=-1.0, high=1.0, max_speed=10.0)
+    lim = SetpointLimiter(joints=(joint, joint))
+    with lim.counting(nonfinite=False, angle_clamped=False, rate_limited=True):
+        out = lim.limit(right=5.0, left=0.0, dt=0.01)  # clamped and slowed to 0.1 rad: only the slowing counts
+        assert (out.right, out.angle_clamped, out.rate_limited) == (pytest.approx(0.1), True, True)
+        assert lim.limit(right=math.nan, left=0.0, dt=0.01).nonfinite
+    assert counts(lim) == (0, 0, 1)
+    with pytest.raises(RuntimeError), lim.counting(nonfinite=False, angle_clamped=False, rate_limited=False):
+        raise RuntimeError("the block fails")
+    out = lim.limit(right=5.0, left=math.inf, dt=0.01)  # after the blocks (even a failed one): counted again
+    assert out.nonfinite and counts(lim) == (1, 0, 1)
+    lim.limit(right=5.0, left=0.0, dt=0.01)
+    assert counts(lim) == (1, 1, 2)
+
+
 def test_a_speed_limit_needs_dt_and_no_speed_limit_needs_none():
     limited = SetpointLimiter(joints=(JointLimits(-1.0, 1.0, max_speed=1.0),) * 2)
     with pytest.raises(ValueError, match="dt"):
@@ -92,7 +121,7 @@ def test_a_stroke_result_counts_pairs_on_the_sim():
 
 # ---- one source of the rig's joint range --------------------------------------------------------------------------
 
-def test_the_urdf_the_sim_defaults_and_the_rig_calibration_carry_the_one_joint_range():
+def test_the_urdf_and_the_sim_defaults_carry_the_one_joint_range():
     robot = ElementTree.parse(LAUNCH / "rollflap_rig.urdf").getroot()
     for joint in robot.iter("joint"):
         if joint.get("name") in WING_JOINTS:
@@ -100,17 +129,24 @@ def test_the_urdf_the_sim_defaults_and_the_rig_calibration_carry_the_one_joint_r
             assert (float(limit.get("lower")), float(limit.get("upper"))) == WING_RANGE, joint.get("name")
     params = yaml.safe_load((LAUNCH / "rollflap.yaml").read_text())["/**"]["ros__parameters"]
     assert (params["wing_min"], params["wing_max"]) == WING_RANGE
-    rig = load_calibration(LAUNCH / "calibration" / "rig.yaml")
-    assert all((j.min_angle, j.max_angle) == WING_RANGE for j in rig.joints)
     sim_node = pytest.importorskip("rollflap_ros.sim_node")  # needs rclpy
     defaults = {p.name: p.default for p in sim_node.SIM_PARAMS}
     assert (defaults["wing_min"], defaults["wing_max"]) == WING_RANGE
 
 
-@pytest.mark.parametrize("name", ["maestro.yaml", "dynamixel.yaml"])
-def test_the_servo_example_calibrations_carry_the_joint_range_to_the_milliradian(name):
-    # The hobby-servo and Dynamixel examples write -10 deg as -0.175 rad (0.47 mrad beyond it): the value the
-    # device-unit rounding regression test (issue 13.9, tests/hardware/test_calibration.py) is pinned to.
+# Every calibration in launch_scripts/calibration/, not a list that a new file could miss.
+CALIBRATIONS = sorted(path.name for path in (LAUNCH / "calibration").glob("*.yaml"))
+
+
+def test_the_example_calibrations_are_found():
+    assert {"rig.yaml", "maestro.yaml", "dynamixel.yaml"} <= set(CALIBRATIONS)
+
+
+@pytest.mark.parametrize("name", CALIBRATIONS)
+def test_every_example_calibration_carries_the_one_joint_range(name):
+    # The servo examples are calibrations of other servos, but of the same rig: no exemption, -10 deg is
+    # math.radians(-10) in each (written in full, YAML has no radians()), not a rounded -0.175.
+    assert WING_RANGE[0] == math.radians(-10.0)
     for joint in load_calibration(LAUNCH / "calibration" / name).joints:
-        assert joint.max_angle == WING_RANGE[1]
-        assert joint.min_angle == pytest.approx(WING_RANGE[0], abs=5e-4)
+        assert joint.min_angle == pytest.approx(WING_RANGE[0], rel=0.0, abs=1e-12), joint.name
+        assert joint.max_angle == pytest.approx(WING_RANGE[1], rel=0.0, abs=1e-12), joint.name

@@ -88,13 +88,15 @@ def test_unreadable_file(tmp_path):
 
 
 def test_rounding_to_device_units_never_leaves_the_limits():
-    """Issue 13.9: the example Maestro calibration put -0.175 rad at 3977 qus = -0.175144 rad."""
-    maestro = load_calibration(EXAMPLES / "maestro.yaml")
+    """Issue 13.9: the Maestro calibration then in the examples (now the fixture maestro_rounding.yaml) put -0.175 rad
+    at 3977 qus = -0.175144 rad."""
+    maestro = load_calibration(FIXTURES / "maestro_rounding.yaml")
     right = maestro.right  # 4200 + 1273.24 * angle; -0.175 rad is 3977.18 qus
     assert right.from_device(3977) < -0.175  # the nearest unit is outside ...
     assert right.to_device(-0.175) == 3978 and right.from_device(3978) >= -0.175  # ... so it rounds inwards
     assert maestro.left.to_device(-0.175) == 7990  # mirrored: 7768 + 222.82 = 7990.82, 7991 is outside
-    for cal in (maestro, load_calibration(EXAMPLES / "dynamixel.yaml"), load_calibration(FIXTURES / "maestro.yaml")):
+    for cal in (maestro, load_calibration(EXAMPLES / "maestro.yaml"), load_calibration(EXAMPLES / "dynamixel.yaml"),
+                load_calibration(FIXTURES / "maestro.yaml"), load_calibration(FIXTURES / "dynamixel.yaml")):
         for joint in cal.joints:
             for angle in np.linspace(joint.min_angle, joint.max_angle, 2001):
                 units = joint.to_device(float(angle))

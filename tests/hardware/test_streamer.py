@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from rollflap_ros.domain.outcome import StrokeTicket
-from rollflap_ros.domain.stroke import Stroke
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke
 from rollflap_ros.hardware.backend import ServoBackend, Telemetry
 from rollflap_ros.hardware.calibration import calibration_from_dict
 from rollflap_ros.hardware.serial_link import LinkState
@@ -86,22 +86,25 @@ def calibration(*, limits=(-1.0, 1.0), max_speed=100.0, safe_pose=(0.0, 0.0)):
 
 
 def make(*, result_delay=2 * TICK, settle_time=2 * TICK, start=(0.0, 0.0), bias=0.0, measured=True,
-         park_speed=None, **cal):
+         park_speed=None, preposition_speed=1.0, watchdog_timeout=0.25, **cal):
     clock = Clock()
     backend = LoopBackend(calibration=calibration(**cal), start=start, bias=bias, measured=measured, clock=clock,
                           keepalive_period=1000.0)
     backend.open(port="loop://", baud=115200, allow_loopback=True)
-    player = StrokePlayer(watchdog_timeout=0.25, settle_time=settle_time, preposition_speed=1.0)
+    player = StrokePlayer(watchdog_timeout=watchdog_timeout, settle_time=settle_time,
+                          preposition_speed=preposition_speed)
     streamer = SetpointStreamer(backend=backend, player=player, period=TICK, result_delay=result_delay,
                                 park_speed=park_speed, clock=clock)
     return streamer, backend, clock
 
 
-def tick(streamer, clock, k: int, *, roll: float | None = None):
-    """Tick number ``k`` (at k/64 s); the encoder reads ``roll`` from this tick on."""
+def tick(streamer, clock, k: int, *, roll: float | None = None, roll_rate: float | None = None):
+    """Tick number ``k`` (at k/64 s); the encoder reads ``roll`` (and ``roll_rate``) from this tick on."""
     clock.now = k * TICK
     if roll is not None:
         streamer.backend.roll = roll
+    if roll_rate is not None:
+        streamer.backend.roll_rate = roll_rate
     return streamer.tick(now=clock.now)
 
 
@@ -131,6 +134,7 @@ def test_a_stroke_result_comes_result_delay_after_the_finish_with_the_roll_flown
     # The loopback "servos" report exactly the setpoint sent before each telemetry frame: no tracking error.
     assert outcome.max_wing_tracking_error == 0.0 and outcome.status == "flown" and outcome.reason == ""
     assert outcome.setpoints_rejected == outcome.setpoints_clamped == 0
+    assert math.isnan(outcome.return_roll) and math.isnan(outcome.return_roll_rate)  # no return planned, none flown
     # The stroke's own setpoints went out: mid-stroke the right wing is where the stroke puts it 4 ticks in.
     assert reports[6].sent.right == pytest.approx(float(STROKE.wings(t=4 * TICK)[0]))
     assert (reports[10].sent.right, reports[10].sent.left) == pytest.approx((0.5, 0.25))
@@ -245,8 +249,9 @@ def test_jitter_p99_interpolates_between_deviations():
 
 
 def test_parking_after_deactivate_ramps_to_the_safe_pose_at_the_speed_limit_and_ends_exactly_there():
-    # Servos found at (1/2, 1/2); safe pose (0, 1/4); 4 rad/s at 1/64 s per tick = 1/16 rad per tick.
-    streamer, backend, clock = make(start=(0.5, 0.5), max_speed=4.0, safe_pose=(0.0, 0.25))
+    # Servos found at (1/2, 1/2); safe pose (0, 1/4); 4 rad/s at 1/64 s per tick = 1/16 rad per tick. Parking goes at
+    # preposition_speed, here 8 rad/s: above the calibrated 4 rad/s, so it goes at the speed limit.
+    streamer, backend, clock = make(start=(0.5, 0.5), max_speed=4.0, safe_pose=(0.0, 0.25), preposition_speed=8.0)
     streamer.activate()
     streamer.stream(right=0.5, left=0.5, now=0.0)
     assert (tick(streamer, clock, 0).sent.right, backend.limiter.last) == (0.5, (0.5, 0.5))
@@ -264,7 +269,8 @@ def test_parking_after_deactivate_ramps_to_the_safe_pose_at_the_speed_limit_and_
 
 
 def test_active_without_input_sends_the_safe_pose_through_the_limiter():
-    streamer, backend, clock = make(start=(0.25, 0.0), max_speed=4.0)
+    # The watchdog's move goes at preposition_speed, 8 rad/s here, capped at the calibrated 4 rad/s: 1/16 per tick.
+    streamer, backend, clock = make(start=(0.25, 0.0), max_speed=4.0, preposition_speed=8.0)
     streamer.activate()
     sent = [tick(streamer, clock, k).sent for k in range(6)]
     assert [s.right for s in sent] == [0.1875, 0.125, 0.0625, 0.0, 0.0, 0.0]  # and it keeps sending while active
@@ -307,7 +313,8 @@ def test_link_down_sends_nothing_and_close_sends_the_safe_pose_only_when_asked()
     backend._link.mark_down("unplugged")  # as a failed read or write would
     assert backend.link_state is LinkState.DOWN
     assert tick(streamer, clock, 1).sent is None
-    other, other_backend, _ = make(start=(0.25, 0.25))
+    # Parking at preposition_speed 100 rad/s (the calibrated limit): one step of at most 100/64 rad.
+    other, other_backend, _ = make(start=(0.25, 0.25), preposition_speed=100.0)
     other.close(safe_pose=True)
     assert other_backend.limiter.last == (0.0, 0.0) and other_backend.frames_sent == 1
     assert other_backend.link_state is LinkState.CLOSED
@@ -437,8 +444,9 @@ def test_non_finite_streamed_pairs_are_counted_as_rejected_inputs_active_or_not(
 
 
 def test_close_with_the_safe_pose_parks_through_the_limiter_never_in_one_jump():
-    # Found at (1/2, 1/4); 4 rad/s limit at 1/64 s: 1/16 rad per step, 8 steps for the right wing.
-    streamer, backend, clock = make(start=(0.5, 0.25), max_speed=4.0)
+    # Found at (1/2, 1/4); 4 rad/s limit at 1/64 s: 1/16 rad per step, 8 steps for the right wing (parking at
+    # preposition_speed, 8 rad/s here: capped at the limit).
+    streamer, backend, clock = make(start=(0.5, 0.25), max_speed=4.0, preposition_speed=8.0)
     sent = []
     original = backend.send_setpoints
 
@@ -458,3 +466,246 @@ def test_close_with_the_safe_pose_parks_through_the_limiter_never_in_one_jump():
     frames = backend.frames_sent
     streamer.close(safe_pose=True, sleep=lambda s: None)
     assert backend.frames_sent == frames and backend.limiter.last == (0.5, 0.25)
+
+
+# ---- the planned return stroke (issue 11) ---------------------------------------------------------------------------
+
+# The return after STROKE: the right wing back over 8 ticks, the left over 4, both from the down-stroke's end pose.
+RETURN = ReturnStroke(profile="triangular", sweep_right=0.5, sweep_left=0.25, duration_right=8 * TICK,
+                      duration_left=4 * TICK)
+
+
+def back(sweep: float, duration: float, t: float) -> float:
+    """A triangular return of ``sweep`` [rad] over ``duration`` [s] peaking at half of it, at ``t`` [s], by hand:
+    the down-stroke shape peaking at 1/2 is q = sweep 2 tau^2 up to tau = 1/2 and sweep (1 - 2 (1 - tau)^2) after,
+    so the way back, sweep - q, is sweep (1 - 2 tau^2), then 2 sweep (1 - tau)^2, and 0 once back."""
+    tau = min(t / duration, 1.0)
+    return sweep * (1 - 2 * tau ** 2) if tau <= 0.5 else 2 * sweep * (1 - tau) ** 2
+
+
+def fly_rolling(streamer, clock, k_from: int, k_to: int):
+    """Ticks k_from .. k_to - 1, the encoder reading k/128 rad and k/256 rad/s at tick k; the reports by tick."""
+    return {k: tick(streamer, clock, k, roll=k / 128, roll_rate=k / 256) for k in range(k_from, k_to)}
+
+
+def test_a_planned_return_flies_after_the_down_stroke_and_its_result_comes_result_delay_after_the_return():
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=4, predicted_roll=0.0625, return_stroke=RETURN), now=0.0)
+    reports = fly_rolling(streamer, clock, 0, 24)
+    kinds = {k: [e.kind for e in r.events] for k, r in reports.items() if r.events}
+    # Started at tick 2 and finished at 10 (as without a return); the return (8 ticks, the longer wing's) at 18.
+    assert kinds == {2: ["started"], 10: ["finished"], 18: ["returned"]}
+    # From the down-stroke's end pose at tick 10, each wing back over its own duration, then held at (0, 0).
+    for k in range(10, 24):
+        t = (k - 10) * TICK
+        assert (reports[k].sent.right, reports[k].sent.left) == (back(0.5, 8 * TICK, t), back(0.25, 4 * TICK, t)), k
+    assert (reports[18].sent.right, reports[18].sent.left) == (0.0, 0.0) and streamer.phase is Phase.HOLDING
+    released = {k: r.results for k, r in reports.items() if r.results}
+    assert list(released) == [20]  # result_delay (2 ticks) after the return's end, not after the down-stroke's
+    (outcome,) = released[20]
+    # The down-stroke read as without a return, result_delay after its end (tick 12): 12/128 - 2/128, 12/256 rad/s.
+    assert (outcome.flown_roll, outcome.final_roll_rate) == (10 / 128, 12 / 256)
+    assert outcome.roll_error == 10 / 128 - 0.0625
+    # The return: from then to the release, 20/128 - 12/128, and the rate at the release.
+    assert (outcome.return_roll, outcome.return_roll_rate) == (8 / 128, 20 / 256)
+    assert outcome.status == "flown" and outcome.reason == "" and outcome.max_wing_tracking_error == 0.0
+
+
+def test_the_returns_setpoints_count_for_its_stroke_and_the_next_stroke_waits_for_the_return():
+    # Right wing limited to 3/8 rad: the down-stroke clamps 3 setpoints (see the per-stroke test above), its return
+    # 2 more: 0.5 (1 - 2/64) = 0.484 and 0.5 (1 - 2/16) = 0.4375 one and two ticks in, then 0.5 (1 - 18/64) = 0.359.
+    assert sum(back(0.5, 8 * TICK, i * TICK) > 0.375 for i in range(1, 9)) == 2
+    streamer, backend, clock = make(limits=(-1.0, 0.375))
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=1, return_stroke=RETURN), now=0.0)
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=2), now=0.0)
+    reports = fly_rolling(streamer, clock, 0, 60)
+    results = [r for report in reports.values() for r in report.results]
+    assert [(r.ticket.command_id, r.setpoints_clamped) for r in results] == [(1, 5), (2, 3)]
+    starts = [k for k, r in reports.items() for e in r.events if e.kind == "started"]
+    # The return ends at tick 18, at the start pose: stroke 2 is taken at the next tick, 19, and starts settle_time
+    # (2 ticks) later, as stroke 1 did from tick 0.
+    assert starts == [2, 21]
+    assert math.isnan(results[1].return_roll) and math.isnan(results[1].return_roll_rate)
+
+
+def cut_by(streamer, backend, clock, how: str, k: int):
+    """Cut what flies at tick ``k`` ``how``; the outcomes that reports."""
+    if how == "e-stop":
+        return streamer.estop()
+    if how == "deactivate":
+        return streamer.deactivate()
+    if how == "link lost":
+        backend._link.mark_down("unplugged")
+    else:  # a restart: what a reconnect does, the device's encoder restarts
+        backend.handshake()
+    return tick(streamer, clock, k, roll=0.0).results
+
+
+@pytest.mark.parametrize("how, reason", [
+    ("e-stop", "e-stop during its return"),
+    ("deactivate", "driver deactivated during its return"),
+    ("link lost", "link lost during its return: unplugged"),
+    ("restart", "device restarted or reconnected during its return (its roll spans two device sessions)"),
+])
+def test_whatever_cuts_a_stroke_cuts_its_return_interrupted_with_the_reason_saying_so(how, reason):
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=6, return_stroke=RETURN), now=0.0)
+    fly_rolling(streamer, clock, 0, 15)  # returning since tick 10; the down-stroke's end read at tick 12
+    assert streamer.phase is Phase.RETURNING
+    cut = cut_by(streamer, backend, clock, how, 15)
+    assert [(o.ticket.command_id, o.status, o.reason) for o in cut] == [(6, "interrupted", reason)]
+    (outcome,) = cut
+    if how == "restart":  # the roll spans two device sessions: nothing of it is known
+        values = (outcome.flown_roll, outcome.final_roll_rate, outcome.return_roll, outcome.return_roll_rate)
+        assert all(math.isnan(v) for v in values)
+    else:  # the down-stroke's roll as read at tick 12, the return's up to the last telemetry (tick 14)
+        assert (outcome.flown_roll, outcome.final_roll_rate) == (10 / 128, 12 / 256)
+        assert (outcome.return_roll, outcome.return_roll_rate) == (2 / 128, 14 / 256)
+    assert streamer.phase is not Phase.RETURNING
+    _, later = fly_until(streamer, clock, 16, 80)
+    assert later == []  # the cut return does not come back, and nothing else is reported for it
+
+
+def test_a_return_cut_before_the_down_strokes_end_was_read_reports_the_roll_up_to_the_cut():
+    streamer, backend, clock = make(result_delay=4 * TICK)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=8, return_stroke=RETURN), now=0.0)
+    fly_rolling(streamer, clock, 0, 13)  # returning since tick 10; its end would be read at tick 14
+    (outcome,) = streamer.estop()
+    assert (outcome.status, outcome.reason) == ("interrupted", "e-stop during its return")
+    assert (outcome.flown_roll, outcome.final_roll_rate) == (10 / 128, 12 / 256)  # start (2) to the cut (12)
+    assert math.isnan(outcome.return_roll) and math.isnan(outcome.return_roll_rate)
+
+
+def test_a_link_lost_after_the_return_before_its_end_was_measured_interrupts_the_stroke_and_says_so():
+    streamer, backend, clock = make(result_delay=4 * TICK)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=9, return_stroke=RETURN), now=0.0)
+    reports = fly_rolling(streamer, clock, 0, 20)  # the down-stroke's end read at 14, returned at 18, due at 22
+    assert [e.kind for e in reports[18].events] == ["returned"]
+    backend._link.mark_down("unplugged")
+    (outcome,) = tick(streamer, clock, 20, roll=1.0).results
+    assert (outcome.status, outcome.reason) == ("interrupted", "link lost before the return's end was measured: "
+                                                               "unplugged")
+    assert (outcome.flown_roll, outcome.return_roll, outcome.return_roll_rate) == (12 / 128, 5 / 128, 19 / 256)
+
+
+# ---- never fling the wings: every move to the safe pose at preposition_speed at most ---------------------------------
+
+def speeds(path) -> list[float]:
+    """Each tick's largest joint speed [rad/s] along ``path``, a list of (right, left) setpoints one tick apart."""
+    return [max(abs(b[0] - a[0]), abs(b[1] - a[1])) / TICK for a, b in zip(path, path[1:])]
+
+
+def test_after_a_stroke_without_a_return_the_wings_go_to_the_safe_pose_at_preposition_speed():
+    # The calibrated limit, 100 rad/s, would take the wings there in one tick (1.56 rad); preposition_speed is 1 rad/s.
+    streamer, backend, clock = make(safe_pose=(0.0, 0.125))
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE), now=0.0)
+    reports = [tick(streamer, clock, k) for k in range(80)]
+    # Finished at tick 10, held for watchdog_timeout (16 ticks), then 32 ticks of 1/64 rad for the right wing.
+    path = [(r.sent.right, r.sent.left) for r in reports[10:]]
+    assert path[0] == (0.5, 0.25) and path[-1] == (0.0, 0.125)
+    assert max(speeds(path)) == pytest.approx(1.0) and max(speeds(path)) <= 1.0 + 1e-12
+    assert sum(v > 0 for v in speeds(path)) == 32
+    assert backend.limiter.rate_limit_count == 0  # slow steps of its own: the limiter never had to shorten one
+
+
+def test_after_an_estop_release_and_re_activation_the_wings_go_to_the_safe_pose_at_preposition_speed():
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE), now=0.0)
+    for k in range(8):
+        tick(streamer, clock, k)
+    streamer.estop()
+    where = backend.limiter.last
+    assert where[0] > 0.25  # mid-stroke
+    assert all(tick(streamer, clock, k).sent is None for k in range(8, 12))  # the e-stop cuts at once: nothing sent
+    backend.start = where  # the device reports its servos where the e-stop left them
+    streamer.activate()
+    assert backend.limiter.last == where
+    path = [where] + [(r.sent.right, r.sent.left) for r in (tick(streamer, clock, k) for k in range(12, 60))]
+    assert path[-1] == (0.0, 0.0) and max(speeds(path)) <= 1.0 + 1e-12
+    assert sum(v > 0 for v in speeds(path)) == math.ceil(where[0] * 64)
+
+
+def test_park_speed_and_preposition_speed_above_the_calibrated_limit_go_at_the_limit_without_counting():
+    # 4 rad/s limit: 1/16 rad per tick, whatever faster speed is asked for.
+    streamer, backend, clock = make(start=(0.5, 0.0), max_speed=4.0, park_speed=50.0)
+    streamer.activate()
+    path = [(0.5, 0.0)] + [(r.sent.right, r.sent.left) for r in (tick(streamer, clock, k) for k in range(10))]
+    assert path[8] == (0.0, 0.0) and speeds(path)[:8] == [4.0] * 8
+    assert backend.limiter.rate_limit_count == 0
+
+
+# ---- one meaning for every counter: a streamed pair counts once, when it arrives, as on the sim (issue 14) ----------
+
+def test_a_held_streamed_pair_counts_once_when_it_arrives_however_many_ticks_it_is_re_sent():
+    # Watchdog 1 s: each pair is held for the 50 ticks. Limits [-1, 1], 4 rad/s: 1/16 rad per tick.
+    streamer, backend, clock = make(max_speed=4.0, watchdog_timeout=1.0)
+    limiter = backend.limiter
+
+    def counts():
+        return (limiter.nonfinite_count, limiter.angle_clamp_count, limiter.rate_limit_count)
+
+    streamer.activate()
+    streamer.stream(right=5.0, left=0.25, now=0.0)  # out of range, and 1 rad away once clamped
+    sent = [tick(streamer, clock, k).sent for k in range(50)]
+    # Still limited at every tick it is sent: clamped to 1 rad, reached in steps of 1/16 rad, then held there.
+    assert [(s.right, s.left) for s in sent] == [(min((k + 1) / 16, 1.0), min((k + 1) / 16, 0.25)) for k in range(50)]
+    # 1 rad in 16 steps of 1/16: the first 15 shortened, the 16th lands on it exactly.
+    assert all(s.angle_clamped for s in sent) and sum(s.rate_limited for s in sent) == 15
+    assert counts() == (0, 1, 1)  # but counted once: clamped when it arrived, rate-limited at its first re-send
+    streamer.stream(right=math.nan, left=0.0, now=50 * TICK)
+    sent = [tick(streamer, clock, k).sent for k in range(50, 100)]
+    assert all((s.right, s.left) == (1.0, 0.25) and s.nonfinite for s in sent)  # both wings hold at every tick
+    assert counts() == (1, 1, 1)
+    streamer.stream(right=5.0, left=0.25, now=100 * TICK)  # the same pair again is a new arrival: counted again
+    tick(streamer, clock, 100)
+    assert counts() == (1, 2, 1)  # where it was held already: not shortened
+
+
+def test_streamed_pairs_count_as_the_sims_check_counts_them():
+    """The same streamed pairs, each held for some ticks, on the simulated rig and on the driver's stream: the same
+    rejected and clamped counts (the sim has no speed limit, so no rate-limited ones), and both as counted by hand."""
+    from rollflap_ros.domain.limits import JointLimits
+    from rollflap_ros.model.params import ModelParams
+    from rollflap_ros.sim.flight import RigFlight
+    from rollflap_ros.sim.rig import RigSimulator
+    from rollflap_ros.sim.servo import IdealServo
+
+    pairs = [(math.nan, 0.0), (5.0, 0.25), (5.0, 0.25), (0.5, 0.5), (0.5, -3.0), (math.inf, -math.inf), (-2.0, 2.0)]
+    # By hand: rejected the two with a non-finite angle; clamped the other four with an angle outside [-1, 1].
+    expected = (2, 4)
+    sim = RigFlight(rig=RigSimulator(params=ModelParams(c_star=1.0), stroke_duration=0.1), servo_right=IdealServo(),
+                    servo_left=IdealServo(), limits=JointLimits(low=-1.0, high=1.0))
+    streamer, backend, clock = make(watchdog_timeout=1.0)
+    streamer.activate()
+    k = 0
+    for hold, (right, left) in enumerate(pairs, start=1):
+        sim.stream(right=right, left=left)
+        streamer.stream(right=right, left=left, now=k * TICK)
+        for _ in range(hold):
+            sim.tick(dt=TICK)
+            tick(streamer, clock, k)
+            k += 1
+    assert (sim.limiter.nonfinite_count, sim.limiter.angle_clamp_count) == expected
+    assert (backend.limiter.nonfinite_count, backend.limiter.angle_clamp_count) == expected
+
+
+def test_a_streamed_pair_that_arrives_while_a_stroke_flies_is_not_the_strokes():
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=3), now=0.0)
+    reports = {}
+    for k in range(16):
+        if k == 5:  # mid-stroke: counted when it arrives (for /diagnostics), never sent during the stroke
+            streamer.stream(right=math.nan, left=9.0, now=k * TICK)
+            streamer.stream(right=0.1, left=9.0, now=k * TICK)
+        reports[k] = tick(streamer, clock, k)
+    (outcome,) = [r for report in reports.values() for r in report.results]
+    assert (outcome.setpoints_rejected, outcome.setpoints_clamped, outcome.setpoints_rate_limited) == (0, 0, 0)
+    assert (backend.limiter.nonfinite_count, backend.limiter.angle_clamp_count) == (1, 1)

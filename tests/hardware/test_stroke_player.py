@@ -1,4 +1,5 @@
-"""StrokePlayer: pre-positioning, real-time playback, hold, streaming pass-through and the watchdog."""
+"""StrokePlayer: pre-positioning, real-time playback, the planned return, hold, streaming pass-through and the
+watchdog."""
 from __future__ import annotations
 
 import math
@@ -6,7 +7,7 @@ import math
 import pytest
 
 from rollflap_ros.domain.outcome import StrokeTicket
-from rollflap_ros.domain.stroke import Stroke
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke
 from rollflap_ros.hardware.stroke_player import Phase, StrokePlayer
 
 STROKE = Stroke(profile="triangular", sweep_right=1.0, sweep_left=1.5, peak_right=0.4, peak_left=0.6, duration=0.1)
@@ -94,3 +95,78 @@ def test_waiting_lists_the_strokes_not_started_and_abort_drops_only_the_flying_o
         started += [e.ticket.command_id for e in events if e.kind == "started"]
         now += 0.001
     assert started == [2, 3]
+
+
+# ---- the planned return stroke ---------------------------------------------------------------------------------------
+
+SMOOTH = Stroke(profile="smooth", sweep_right=1.0, sweep_left=1.5, peak_right=0.4, peak_left=0.6, duration=0.1)
+# Back from SMOOTH's end pose: the right wing over 0.2 s, the left over 0.1 s.
+RETURN = ReturnStroke(profile="smooth", sweep_right=1.0, sweep_left=1.5, duration_right=0.2, duration_left=0.1)
+
+
+def back(sweep: float, duration: float, t: float) -> float:
+    """The smooth return of ``sweep`` [rad] over ``duration`` [s], peak speed at half of it, at ``t`` [s], from the
+    kinematics table (docs/model.md, p = 1/2): the down-stroke's q = (sweep/2)(x - sin(pi x)/pi), x = 2 tau, up to
+    tau = 1/2, then sweep (1/2 + (x + sin(pi x)/pi)/2), x = 2 tau - 1; the way back is sweep - q."""
+    tau = min(max(t / duration, 0.0), 1.0)
+    if tau <= 0.5:
+        x = 2 * tau
+        q = sweep / 2 * (x - math.sin(math.pi * x) / math.pi)
+    else:
+        x = 2 * tau - 1
+        q = sweep * (0.5 + 0.5 * (x + math.sin(math.pi * x) / math.pi))
+    return sweep - q
+
+
+def test_a_planned_return_plays_in_real_time_from_the_down_strokes_planned_end_then_the_start_pose_is_held():
+    player = StrokePlayer(watchdog_timeout=0.2, settle_time=0.01)
+    player.play(StrokeTicket(stroke=SMOOTH, command_id=5, return_stroke=RETURN))
+    player.setpoint(now=0.0, position=(0.0, 0.0))
+    _, events = player.setpoint(now=0.01, position=(0.0, 0.0))
+    assert [e.kind for e in events] == ["started"]
+    # The down-stroke ends at 0.11 s; the tick that sees it comes 3.7 ms late: the return is 3.7 ms under way then.
+    setpoint, events = player.setpoint(now=0.1137, position=(1.0, 1.5))
+    assert [e.kind for e in events] == ["finished"] and events[0].ticket.command_id == 5
+    assert player.phase is Phase.RETURNING and player.waiting() == []
+    assert setpoint == pytest.approx((back(1.0, 0.2, 0.0037), back(1.5, 0.1, 0.0037)), abs=1e-12)
+    assert setpoint[0] < 1.0 and setpoint[1] < 1.5
+    # 0.15 s into the return: the left wing is back since 0.1 s and rests at 0, the right is still on its way.
+    setpoint, events = player.setpoint(now=0.26, position=(0.0, 0.0))
+    assert not events and setpoint == pytest.approx((back(1.0, 0.2, 0.15), 0.0), abs=1e-12) and setpoint[0] > 0.0
+    setpoint, events = player.setpoint(now=0.31, position=(0.0, 0.0))
+    assert [e.kind for e in events] == ["returned"] and events[0].ticket.command_id == 5
+    assert setpoint == (0.0, 0.0) and player.phase is Phase.HOLDING
+    # The start pose is held as a final pose is, until the watchdog: then the safe pose is due.
+    assert player.setpoint(now=0.50, position=(0.0, 0.0))[0] == (0.0, 0.0)
+    assert player.setpoint(now=0.52, position=(0.0, 0.0))[0] is None
+
+
+def test_streamed_setpoints_wait_for_the_return_and_the_next_stroke_starts_after_it():
+    player = StrokePlayer(watchdog_timeout=1.0, settle_time=0.01)
+    player.play(StrokeTicket(stroke=SMOOTH, command_id=1, return_stroke=RETURN))
+    player.play(StrokeTicket(stroke=SMOOTH, command_id=2))
+    events_at = []
+    now = 0.0
+    while now < 0.7:
+        if abs(now - 0.2) < 5e-4:
+            player.stream(right=0.3, left=0.3, now=now)  # during the return: not passed through
+        setpoint, events = player.setpoint(now=now, position=(0.0, 0.0))
+        if player.phase is Phase.RETURNING:
+            assert setpoint != (0.3, 0.3)
+        events_at += [(e.kind, e.ticket.command_id, round(e.stamp, 3)) for e in events]
+        now += 0.001
+    # 1: taken at 0, started at 0.01, down-stroke over at 0.11, return (0.2 s) over at 0.31; 2 taken at the next
+    # tick, started settle_time later, over 0.1 s after.
+    assert events_at == [("started", 1, 0.01), ("finished", 1, 0.11), ("returned", 1, 0.31),
+                         ("started", 2, 0.321), ("finished", 2, 0.421)]
+
+
+def test_abort_drops_a_stroke_during_its_return():
+    player = StrokePlayer(watchdog_timeout=0.2, settle_time=0.01)
+    player.play(StrokeTicket(stroke=SMOOTH, command_id=7, return_stroke=RETURN))
+    for now in (0.0, 0.01, 0.12, 0.15):
+        player.setpoint(now=now, position=(0.0, 0.0))
+    assert player.phase is Phase.RETURNING
+    assert player.abort().command_id == 7 and player.phase is Phase.IDLE
+    setpoint, events = player.setpoint(now=0.16, position=(0.5, 0.5))
+    assert setpoint is None and not events  # nothing more of it: the caller moves to the safe pose

@@ -32,7 +32,7 @@ JAZZY_API = {
     "launch.events": {"matches_action"},
     "launch.launch_description_sources": {"PythonLaunchDescriptionSource"},
     "launch.substitutions": {"EqualsSubstitution", "FindExecutable", "LaunchConfiguration", "NotEqualsSubstitution",
-                             "PathJoinSubstitution"},
+                             "NotSubstitution", "PathJoinSubstitution"},
     "launch_ros.actions": {"LifecycleNode", "Node", "PushRosNamespace"},
     "launch_ros.event_handlers": {"OnStateTransition"},
     "launch_ros.events.lifecycle": {"ChangeState"},

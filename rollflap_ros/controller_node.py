@@ -1,0 +1,753 @@
+"""controller_node (node name ``roll_controller``): fly the body to a roll angle, closed loop on ``roll_state``.
+
+Serves the ``fly_roll`` action (rollflap_ros/action/FlyRoll). Each goal is flown as cycles, one per stroke: the
+latest ``roll_state`` gives the error and the body's rate; :func:`rollflap_ros.control.cycle.plan_cycle` plans a
+down-stroke (through the planner's ``plan_roll`` service) and the return that brings the wings back to the
+stroke-start pose; the profile, with its return, is published on ``downstroke_profile`` (a second publisher on the
+rig's input, beside the planner's); the rig's ``stroke_result`` for it ends the cycle; the ``roll_state`` samples
+of the cycle correct the estimates of C*, I* (:class:`rollflap_ros.control.adaptation.OnlineIdentification`),
+which, with ``adapt`` true, are loaded into the planner (its standard ``<planner_node>/set_parameters`` service)
+before it plans again. Feedback after every cycle; ``/diagnostics`` at 1 Hz. Names are relative (``-r __ns:=/rig_a``
+moves them), ``/diagnostics`` is absolute.
+
+How a goal ends (FlyRoll result ``reason``):
+
+- "reached" (succeeded): |target - roll| <= tolerance and |roll rate| <= ``rate_tolerance``, measured on a fresh
+  ``roll_state`` before each cycle (a goal already reached at the start flies nothing), and the body, coasting on at
+  that rate, still within the tolerance ``hold_time`` later as the controller's model predicts.
+- "max_strokes reached" (aborted).
+- "canceled" (canceled): a cancel request ends the goal after the stroke in the air (the rig finishes it and its
+  return, so the wings are back at the stroke-start pose), or at once when none is.
+- "preempted by a newer goal" (aborted): a newer goal ends the running one the same way, then runs.
+- a malformed goal is accepted and aborted at once with the reason, so that the client sees why: a target that is
+  not finite, a tolerance that is negative or not finite, a stroke_duration (0 = this node's ``stroke_duration``)
+  outside STROKE_DURATION_RANGE.
+- anything else that stops it (aborted): no ``roll_state`` within ``roll_state_timeout``, no planner or no answer
+  within ``planner_timeout``, a cycle the model cannot plan, no StrokeResult within ``result_timeout``, a stroke whose
+  status is not "flown" (its status and reason), the node shutting down.
+
+Command ids: the controller's profiles carry ids ``COMMAND_ID_BASE + n`` (n counts this process's cycles, modulo
+2**30), clear of the small ids people and scripts use on ``roll_command``; a StrokeResult is matched by its id. Two
+controllers on one rig would share the range: run one per namespace.
+
+Timing. At U = 0 a body's rate decays only as 1/t, so the body coasts on while a cycle is fitted and planned
+(seconds). Each cycle is therefore planned for the state the controller's model predicts (:func:`coast`) at a start
+``lead`` seconds of rig time (roll_state stamps) after its measurement, and its profile is published when roll_state
+reaches that time, less the delay from publication to the stroke's start that the last cycle measured (the wings
+leaving the start pose). The lead is 1.5 times the last planning time (2 s at first); a plan that misses its start
+is planned again, at most 3 times. The samples of each cycle, from just before its wings move to just after its
+result, are what the estimator is given; the fit runs before the next measurement.
+
+Relative goals are measured from the roll of the latest ``roll_state`` when the goal is accepted. The controller's
+estimates persist across goals and are reset to ``c_star``/``i_star``/``u_star`` when one of those (or
+``stroke_duration``) is set. With ``adapt`` true, the planner gets c_star, i_star, u_star and stroke_duration (the
+one u_star refers to), only those that differ from its own, before each goal's first cycle and whenever the
+estimates change.
+The control itself is :mod:`rollflap_ros.control`; this module only wires it to ROS.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections import OrderedDict, deque
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue, SetParametersResult
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.validate_node_name import validate_node_name
+
+from rollflap_ros.action import FlyRoll
+from rollflap_ros.control.adaptation import OnlineIdentification
+from rollflap_ros.control.cycle import plan_cycle
+from rollflap_ros.domain.outcome import FLOWN
+from rollflap_ros.messages import ANSWER_QOS, PLAN_SERVICE_QOS, RELIABLE_QOS, cycle_profile, plan_from_profile
+from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
+from rollflap_ros.model.params import ModelParams
+from rollflap_ros.model.return_stroke import predict
+from rollflap_ros.msg import DownstrokeProfile, RollCommand, RollState, StrokeResult
+from rollflap_ros.node_main import spin_node
+from rollflap_ros.ros_params import MODEL_PARAMS, ParamSpec, check_choices, declare, merged
+from rollflap_ros.srv import PlanRoll
+
+# The model parameters are the controller's start estimates (profile is the planner's business: the down-stroke's
+# family decides the return's).
+ESTIMATE_PARAMS = frozenset(("c_star", "i_star", "u_star", "stroke_duration"))
+CONTROLLER_PARAMS = tuple(spec for spec in MODEL_PARAMS if spec.name in ESTIMATE_PARAMS) + (
+    ParamSpec("tolerance", math.radians(0.5), "a goal's tolerance on |target - roll| when it gives 0", "rad",
+              1e-6, math.pi),
+    ParamSpec("rate_tolerance", 0.005, "a goal is reached only with |roll rate| at most this", "rad/s", 1e-6, 10.0),
+    ParamSpec("hold_time", 1.0, "a goal is reached only if the model has the coasting body still within the "
+              "tolerance this long later", "s", 0.0, 60.0),
+    ParamSpec("max_strokes", 10, "a goal's most strokes when it gives 0", "", 1, 10000),
+    ParamSpec("return_duration", 0.3, "the longer wing's return stroke duration", "s", *STROKE_DURATION_RANGE),
+    ParamSpec("result_timeout", 10.0, "longest wait for a stroke's StrokeResult after its profile", "s", 0.1, 600.0),
+    ParamSpec("roll_state_timeout", 2.0, "longest wait for a fresh roll_state", "s", 0.01, 600.0),
+    ParamSpec("planner_timeout", 10.0, "longest wait for a planner answer (its retries included)", "s", 0.1, 600.0),
+    ParamSpec("planner_node", "planner", "node name of the planner whose parameters adapt sets (relative: in this "
+              "node's namespace) (start-up only)", read_only=True),
+    ParamSpec("adapt", True, "load the estimates into the planner before planning; false: never change the "
+              "planner's model (the estimates are still reported)"),
+)
+
+DIAGNOSTICS_NAME = "rollflap_ros: controller"
+DIAGNOSTICS_PERIOD = 1.0  # s
+# Ids of the controller's profiles: from 2**30 on, far above the ids people and scripts give RollCommands.
+COMMAND_ID_BASE = 0x40000000
+# Rig time [s] of roll_state kept before a cycle's wings move and after its result: the rest around the cycle that
+# the identification sees.
+CYCLE_MARGIN = 0.05
+# Depth of the roll_state reader's queue [messages]: 2 s of a 500 Hz stream, as the recorder keeps (sensor-data QoS
+# keeps 5: a reader busy for 10 ms would lose states, and the identification needs every one).
+STATE_QUEUE = 1000
+# Longest buffer of roll_state samples (at 500 Hz, 200 s).
+MAX_SAMPLES = 100_000
+# A rig without a rate measurement: the rate is the roll's slope over this long [s].
+RATE_WINDOW = 0.02
+# Pause between two planner requests answered "retry" (a table being built) [s].
+RETRY_PAUSE = 0.05
+# Poll period of the goal thread's waits [s]: how soon it notices a cancel, a newer goal or the node's exit.
+POLL = 0.02
+# The lead of a cycle's start over its measurement [s of rig time]: at first, at least, at most; and the margin
+# over the last planning time it keeps.
+FIRST_LEAD, MIN_LEAD, MAX_LEAD, LEAD_MARGIN = 2.0, 0.2, 10.0, 1.5
+# Plans of one cycle that may miss their start time before the last one flies late.
+PLAN_ATTEMPTS = 3
+# A wing this far from the stroke-start pose [rad] has started its stroke (how the rig's start delay is measured).
+WING_MOVED = 1e-3
+# Largest start delay [s] believed (a rig that waits longer is waiting for something else).
+MAX_START_DELAY = 1.0
+# Changes of the estimates smaller than these (relative for C* and U, absolute for I*) are not loaded into the
+# planner: a reload rebuilds its tables (seconds), and the cycle is predicted with the controller's estimates anyway.
+RELOAD_RELATIVE, RELOAD_I_STAR = 2e-3, 2e-3
+# Worker threads: a flying goal, a goal waiting for it, the subscriptions, service answers and the action server.
+EXECUTOR_THREADS = 8
+
+REACHED = "reached"
+MAX_STROKES = "max_strokes reached"
+CANCELED = "canceled"
+PREEMPTED = "preempted by a newer goal"
+SHUTTING_DOWN = "the controller is shutting down"
+
+
+@dataclass(frozen=True)
+class GoalSettings:
+    """A FlyRoll goal with its defaults filled in: target roll [rad] (relative not yet added), tolerance [rad], most
+    strokes, down-stroke duration [s]."""
+
+    target_roll: float
+    relative: bool
+    tolerance: float
+    max_strokes: int
+    stroke_duration: float
+
+
+def goal_settings(goal, *, tolerance: float, max_strokes: int, stroke_duration: float) -> GoalSettings:
+    """A FlyRoll goal checked, with 0 fields replaced by the defaults given (rad, count, s).
+
+    Raises
+    ------
+    ValueError
+        The goal is malformed; the message says which field and why.
+    """
+    target = float(goal.target_roll)
+    if not math.isfinite(target):
+        raise ValueError(f"target_roll must be a finite number of rad, got {target!r}")
+    given = float(goal.tolerance)
+    if not (math.isfinite(given) and given >= 0.0):
+        raise ValueError(f"tolerance must be finite and >= 0 rad (0: the node's {tolerance:g} rad), got {given!r}")
+    duration = float(goal.stroke_duration)
+    low, high = STROKE_DURATION_RANGE
+    if duration != 0.0 and not (low <= duration <= high):
+        raise ValueError(f"stroke_duration must be 0 (the node's {stroke_duration:g} s) or within [{low:g}, {high:g}] "
+                         f"s, got {duration!r}")
+    return GoalSettings(target_roll=target, relative=bool(goal.relative), tolerance=given or tolerance,
+                        max_strokes=int(goal.max_strokes) or max_strokes, stroke_duration=duration or stroke_duration)
+
+
+class _Rest:
+    """Both wings held at the stroke-start pose for ``duration`` [s]: a stroke for return_stroke.predict."""
+
+    kinks: tuple[float, ...] = ()
+
+    def __init__(self, duration: float) -> None:
+        self.duration = duration
+
+    def wings(self, *, t):
+        zero = np.zeros_like(np.asarray(t, dtype=float))
+        return zero, zero, zero, zero
+
+
+def coast(*, params: ModelParams, stroke_duration: float, roll_rate: float, duration: float) -> tuple[float, float]:
+    """What the body does with the wings at rest at the stroke-start pose for ``duration`` [s], in the model.
+
+    Parameters
+    ----------
+    params : ModelParams
+        C*, I*, U, U referring to ``stroke_duration`` [s].
+    roll_rate : float
+        ψ̇ [rad/s] at the start.
+    duration : float
+        How long it coasts [s], >= 0.
+
+    Returns
+    -------
+    roll, roll_rate : float
+        The roll it adds [rad] and its rate at the end [rad/s] (both wings damp it: at U = 0, ψ̇(t) = ψ̇₀/(1 + kψ̇₀t)
+        with k = 2C*/(1 + 2I*) for ψ̇₀ > 0).
+    """
+    if duration <= 0.0 or roll_rate == 0.0:
+        return 0.0, float(roll_rate)
+    return predict(params=params, stroke_duration=stroke_duration, stroke=_Rest(duration), initial_roll_rate=roll_rate)
+
+
+@dataclass(frozen=True)
+class _Sample:
+    seq: int           # arrival order
+    t: float           # header stamp [s]
+    roll: float        # rad
+    roll_rate: float   # rad/s
+    wing_right: float  # rad
+    wing_left: float   # rad
+
+
+class _StateReader:
+    """The roll_state subscription on a node and executor thread of its own (as the recorder's), so that the states
+    are taken as they come whatever the controller's executor is busy with: every one of them, in order, at once.
+
+    Sensor-data QoS (best effort, volatile, what the rigs offer) with a deeper queue (:data:`STATE_QUEUE`).
+    """
+
+    def __init__(self, *, topic: str, callback: Callable[[RollState], None], context) -> None:
+        # No global arguments: the topic comes resolved (remaps, namespace) from the controller, and a process-wide
+        # ``__node:=`` remap must not give this node the controller's name.
+        self._node = rclpy.create_node("_roll_controller_state", context=context, use_global_arguments=False,
+                                       start_parameter_services=False)
+        qos = QoSProfile(history=qos_profile_sensor_data.history, depth=STATE_QUEUE,
+                         reliability=qos_profile_sensor_data.reliability,
+                         durability=qos_profile_sensor_data.durability)
+        self._node.create_subscription(RollState, topic, callback, qos)
+        self._executor = SingleThreadedExecutor(context=context)
+        self._executor.add_node(self._node)
+        self._closed = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="roll_controller_state", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while not self._closed.is_set() and self._executor.context.ok():
+                self._executor.spin_once(timeout_sec=POLL)
+        except Exception:  # noqa: BLE001 - the context went down under us (shutdown): nothing left to read
+            pass
+
+    def close(self) -> None:
+        self._closed.set()
+        self._thread.join(timeout=1.0)
+        self._executor.remove_node(self._node)
+        self._node.destroy_node()
+
+
+class _GoalEnded(Exception):
+    """Ends a goal from deep inside a cycle: ``reason`` is its result's reason."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+def _double(name: str, value: float) -> ParameterMsg:
+    return ParameterMsg(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value)))
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs) -> None:
+        super().__init__("roll_controller", **kwargs)
+        self._values = declare(self, CONTROLLER_PARAMS)
+        planner = self._values["planner_node"]
+        try:
+            validate_node_name(planner.rsplit("/", 1)[-1])
+        except Exception as error:  # noqa: BLE001 - rclpy raises its own InvalidNodeNameException
+            raise ValueError(f"planner_node must be a node name, got {planner!r}: {error}") from error
+        self._cond = threading.Condition()
+        self._samples: deque[_Sample] = deque(maxlen=MAX_SAMPLES)
+        self._seq = 0
+        self._results: OrderedDict[int, tuple[StrokeResult, int]] = OrderedDict()  # id -> (result, states seen)
+        self._cycles = 0
+        self._newest = None          # the goal handle accepted last: every older goal ends at its next check
+        self._flying = threading.Lock()  # held by the goal that flies
+        self._accepted_roll: dict = {}   # goal id -> roll [rad] of the latest roll_state at acceptance
+        self._stopping = threading.Event()   # SIGINT/SIGTERM: no new stroke
+        self._destroyed = threading.Event()  # the node is going: no more waiting
+        self._loaded: dict[str, float] = {}  # what the planner was last told (adapt)
+        self._lead = FIRST_LEAD       # rig time from a cycle's measurement to its start [s]
+        self._start_delay = 0.0       # rig time from publishing a profile to its stroke's start [s], as measured
+        self._estimator = self._new_estimator(self._values)
+        self._counts = dict.fromkeys(("goals_accepted", "goals_succeeded", "goals_aborted", "goals_canceled",
+                                      "goals_preempted", "goals_malformed", "strokes_flown", "planner_updates",
+                                      "planner_updates_refused", "internal_errors"), 0)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+        group = ReentrantCallbackGroup()
+        self._profiles = self.create_publisher(DownstrokeProfile, "downstroke_profile", ANSWER_QOS)
+        self._state_reader = _StateReader(topic=self.resolve_topic_name("roll_state"), callback=self._on_roll_state,
+                                          context=self.context)
+        self.create_subscription(StrokeResult, "stroke_result", self._on_result, RELIABLE_QOS, callback_group=group)
+        self._plan_client = self.create_client(PlanRoll, "plan_roll", qos_profile=PLAN_SERVICE_QOS,
+                                               callback_group=group)
+        self._set_client = self.create_client(SetParameters, f"{planner}/set_parameters", callback_group=group)
+        self._get_client = self.create_client(GetParameters, f"{planner}/get_parameters", callback_group=group)
+        self._action = ActionServer(self, FlyRoll, "fly_roll", execute_callback=self._execute,
+                                    goal_callback=lambda goal: GoalResponse.ACCEPT,
+                                    handle_accepted_callback=self._on_accepted,
+                                    cancel_callback=lambda request: CancelResponse.ACCEPT, callback_group=group)
+        self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=group)
+        e = self._estimator.estimates
+        self.get_logger().info(f"roll_controller ready: estimates C*={e.c_star:g}, I*={e.i_star:g}, U={e.u_star:g}; "
+                               f"planner {planner} ({'adapted' if self._values['adapt'] else 'left as it is'})")
+
+    # --- parameters
+    @staticmethod
+    def _new_estimator(values: dict) -> OnlineIdentification:
+        return OnlineIdentification(c_star=values["c_star"], i_star=values["i_star"], u_star=values["u_star"],
+                                    stroke_duration=values["stroke_duration"])
+
+    def _on_set_parameters(self, changes: list) -> SetParametersResult:
+        problem = check_choices(CONTROLLER_PARAMS, merged(self, CONTROLLER_PARAMS, changes))
+        return SetParametersResult(successful=problem is None, reason=problem or "")
+
+    def _on_parameters_set(self, parameters: list) -> None:
+        values = {spec.name: self.get_parameter(spec.name).value for spec in CONTROLLER_PARAMS}
+        with self._cond:
+            if any(values[name] != self._values[name] for name in ESTIMATE_PARAMS):
+                self._estimator = self._new_estimator(values)  # new start estimates: what was learnt is dropped
+            self._values = values
+
+    # --- inputs
+    def _on_roll_state(self, msg: RollState) -> None:
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        with self._cond:
+            self._seq += 1
+            self._samples.append(_Sample(seq=self._seq, t=stamp, roll=msg.roll, roll_rate=msg.roll_rate,
+                                         wing_right=msg.wing_right, wing_left=msg.wing_left))
+            self._cond.notify_all()
+
+    def _on_result(self, msg: StrokeResult) -> None:
+        if msg.command_id < COMMAND_ID_BASE:
+            return  # a stroke somebody else commanded
+        with self._cond:
+            self._results[msg.command_id] = (msg, self._seq)
+            while len(self._results) > 100:  # answers nobody waits for any more
+                self._results.popitem(last=False)
+            self._cond.notify_all()
+
+    # --- the action
+    def _on_accepted(self, goal_handle) -> None:
+        with self._cond:
+            self._counts["goals_accepted"] += 1
+            latest = self._samples[-1] if self._samples else None
+            self._accepted_roll[bytes(goal_handle.goal_id.uuid)] = None if latest is None else latest.roll
+            self._newest = goal_handle
+            self._cond.notify_all()
+        goal_handle.execute()
+
+    def _execute(self, goal_handle) -> FlyRoll.Result:
+        """One goal, in a thread of the executor's pool: wait for the older goal to land, then fly."""
+        state = {"strokes": 0, "roll": math.nan, "error": math.nan}
+        try:
+            while not self._flying.acquire(timeout=POLL):
+                if self._newest is not goal_handle or self._stopping.is_set() or goal_handle.is_cancel_requested:
+                    raise _GoalEnded(self._why_stop(goal_handle) or PREEMPTED)
+            try:
+                return self._fly(goal_handle, state)
+            finally:
+                self._flying.release()
+        except _GoalEnded as end:
+            return self._end(goal_handle, state, end.reason)
+        except Exception as error:  # noqa: BLE001 - every goal ends with a result, a defect included
+            with self._cond:
+                self._counts["internal_errors"] += 1
+            self.get_logger().error(f"goal failed: {error!r}")
+            return self._end(goal_handle, state, f"internal error: {error!r}")
+        finally:
+            with self._cond:
+                self._accepted_roll.pop(bytes(goal_handle.goal_id.uuid), None)
+
+    def _why_stop(self, goal_handle) -> str:
+        """Why the goal must end before its next stroke ("" if it may fly on)."""
+        if goal_handle.is_cancel_requested:
+            return CANCELED
+        if self._newest is not goal_handle:
+            return PREEMPTED
+        if self._stopping.is_set():
+            return SHUTTING_DOWN
+        return ""
+
+    def _fly(self, goal_handle, state: dict) -> FlyRoll.Result:
+        with self._cond:
+            values = dict(self._values)
+        try:
+            goal = goal_settings(goal_handle.request, tolerance=values["tolerance"], max_strokes=values["max_strokes"],
+                                 stroke_duration=values["stroke_duration"])
+        except ValueError as error:
+            with self._cond:
+                self._counts["goals_malformed"] += 1
+            raise _GoalEnded(f"malformed goal: {error}") from None
+        target = goal.target_roll
+        if goal.relative:
+            with self._cond:
+                at_accept = self._accepted_roll.get(bytes(goal_handle.goal_id.uuid))
+            if at_accept is None:  # no roll_state had come yet: the first one
+                at_accept = self._now(values).roll
+            target += at_accept
+        self._loaded = {}  # someone may have changed the planner since the last goal: tell it again
+        while True:
+            sample = self._now(values)
+            error = target - sample.roll
+            state.update(roll=sample.roll, error=error)
+            if self._holds(error=error, roll_rate=sample.roll_rate, goal=goal, values=values):
+                return self._end(goal_handle, state, REACHED)
+            why = self._why_stop(goal_handle)
+            if why:
+                return self._end(goal_handle, state, why)
+            if state["strokes"] >= goal.max_strokes:
+                return self._end(goal_handle, state, MAX_STROKES)
+            after, predicted = self._cycle(target=target, goal=goal, values=values,
+                                           stop=lambda: self._why_stop(goal_handle))
+            state["strokes"] += 1
+            with self._cond:
+                estimates = self._estimator.estimates
+            feedback = FlyRoll.Feedback(stroke=state["strokes"], roll=after.roll, roll_rate=after.roll_rate,
+                                        error=target - after.roll, predicted_roll=predicted,
+                                        c_star_estimate=estimates.c_star, i_star_estimate=estimates.i_star)
+            goal_handle.publish_feedback(feedback)
+
+    def _holds(self, *, error: float, roll_rate: float, goal: GoalSettings, values: dict) -> bool:
+        """Whether the goal is reached: within its tolerance, the rate within ``rate_tolerance``, and, as the body
+        coasts on (it never quite stops at U = 0), still within the tolerance ``hold_time`` later in the model."""
+        if not (abs(error) <= goal.tolerance and abs(roll_rate) <= values["rate_tolerance"]):
+            return False
+        with self._cond:
+            estimates = self._estimator.estimates
+        params = estimates.with_stroke_duration(duration=goal.stroke_duration,
+                                                reference_duration=values["stroke_duration"])
+        drift, _ = coast(params=params, stroke_duration=goal.stroke_duration, roll_rate=roll_rate,
+                         duration=values["hold_time"])
+        return abs(error - drift) <= goal.tolerance
+
+    def _now(self, values: dict) -> _Sample:
+        """A roll_state that arrived after this call: the body as it is now. A rig that measures no rate (NaN) gets
+        the slope of its roll over the last :data:`RATE_WINDOW` s."""
+        sample = self._wait_sample(after=self._seq_now(), not_before=None, timeout=values["roll_state_timeout"])
+        if not math.isfinite(sample.roll):
+            raise _GoalEnded(f"roll_state carries no finite roll ({sample.roll!r}): the controller needs the body's "
+                             f"roll (a rig with a roll encoder)")
+        if math.isfinite(sample.roll_rate):
+            return sample
+        with self._cond:
+            recent = [(s.t, s.roll) for s in self._samples
+                      if sample.t - RATE_WINDOW <= s.t <= sample.t and math.isfinite(s.roll)]
+        times = np.array([t for t, _ in recent]) - sample.t
+        if len(recent) < 3 or np.ptp(times) <= 0.0:
+            raise _GoalEnded("roll_state carries no finite roll_rate and too few recent states to estimate one")
+        return replace(sample, roll_rate=float(np.polyfit(times, [r for _, r in recent], 1)[0]))
+
+    def _cycle(self, *, target: float, goal: GoalSettings, values: dict,
+               stop: Callable[[], str]) -> tuple[_Sample, float]:
+        """Plan, fly and learn from one down-stroke and its return; the first fresh sample after it and the roll the
+        model predicted for the cycle [rad]. Until the profile is published, ``stop()`` (a reason) ends the goal: no
+        stroke is in the air yet.
+
+        The body coasts while the cycle is planned (at U = 0 a rate decays only as 1/t), so the cycle is planned for
+        the state the model predicts at a start time ``self._lead`` s of rig time after the measurement, and its
+        profile is published when roll_state reaches that time less the rig's measured start delay. A plan that
+        misses its start time is planned again with the lead its planning time calls for.
+        """
+        with self._cond:
+            estimator = self._estimator
+        reference = values["stroke_duration"]
+        if values["adapt"]:
+            self._load_planner(estimator.estimates, reference=reference, timeout=values["planner_timeout"])
+        params = estimator.estimates.with_stroke_duration(duration=goal.stroke_duration, reference_duration=reference)
+        command_id = COMMAND_ID_BASE + self._cycles % COMMAND_ID_BASE
+        self._cycles += 1
+        answers: list[tuple[object, DownstrokeProfile]] = []
+
+        def plan_down(roll: float):
+            msg = self._plan(roll=roll, stroke_duration=goal.stroke_duration, command_id=command_id,
+                             timeout=values["planner_timeout"])
+            try:
+                plan = plan_from_profile(msg)
+            except ValueError as problem:
+                raise _GoalEnded(f"the planner's answer has no valid model: {problem}") from None
+            answers.append((plan, msg))
+            return plan
+
+        for attempt in range(PLAN_ATTEMPTS):
+            if attempt and stop():
+                raise _GoalEnded(stop())
+            started = time.monotonic()
+            sample = self._now(values)
+            lead = self._lead
+            coasted, start_rate = coast(params=params, stroke_duration=goal.stroke_duration,
+                                        roll_rate=sample.roll_rate, duration=lead)
+            error = target - (sample.roll + coasted)
+            try:
+                cycle = plan_cycle(plan_down=plan_down, params=params, stroke_duration=goal.stroke_duration,
+                                   error=error, roll_rate=start_rate, return_duration=values["return_duration"])
+            except ValueError as problem:  # e.g. a return the model's ranges refuse
+                raise _GoalEnded(f"the cycle could not be planned: {problem}") from None
+            if not cycle.feasible:
+                raise _GoalEnded(cycle.reason)
+            publish_at = sample.t + lead - self._start_delay  # rig time
+            with self._cond:
+                took = self._samples[-1].t - sample.t  # the planning, in rig time
+            self._lead = min(MAX_LEAD, max(MIN_LEAD, LEAD_MARGIN * took + self._start_delay))
+            if took <= lead - self._start_delay:
+                break
+            self.get_logger().debug(f"cycle {command_id}: planned in {took:.3f} s of rig time, past its start "
+                                    f"{lead:.3f} s after the measurement; planned again (attempt {attempt + 2})")
+        planned = time.monotonic()
+        down = next(msg for plan, msg in answers if plan is cycle.down)
+        profile = cycle_profile(down, return_plan=cycle.return_plan, command_id=command_id)
+        if self._profiles.get_subscription_count() == 0:
+            raise _GoalEnded("no rig: nothing subscribes to downstroke_profile")
+        why = stop()
+        if not why:
+            self._wait_sample(after=sample.seq, not_before=publish_at, timeout=values["roll_state_timeout"],
+                              interrupt=stop)
+            why = stop()
+        if why:
+            raise _GoalEnded(why)
+        profile.header.stamp = self.get_clock().now().to_msg()
+        with self._cond:
+            published = self._samples[-1].t  # rig time of the publication
+        try:
+            self._profiles.publish(profile)
+        except Exception as error:  # noqa: BLE001 - a KEEP_ALL reader that takes nothing: the write timed out
+            raise _GoalEnded(f"the profile could not be published: {error}") from None
+        result, seq = self._wait_result(command_id, timeout=values["result_timeout"])
+        if result.status != FLOWN:
+            raise _GoalEnded(f"stroke {result.status}: {result.reason}")
+        with self._cond:
+            self._counts["strokes_flown"] += 1
+        result_stamp = result.header.stamp.sec + 1e-9 * result.header.stamp.nanosec
+        fresh = self._wait_sample(after=seq, not_before=result_stamp + CYCLE_MARGIN if result_stamp else None,
+                                  timeout=values["roll_state_timeout"])
+        flown = time.monotonic()
+        with self._cond:
+            flight = [s for s in self._samples if published <= s.t <= fresh.t]
+        moving = [s.t for s in flight if max(abs(s.wing_right), abs(s.wing_left)) > WING_MOVED]
+        if moving:  # from the publication to the stroke's start [s of rig time]: the rig's delay and our lag
+            self._start_delay = min(MAX_START_DELAY, max(0.0, moving[0] - published))
+        begin = moving[0] - CYCLE_MARGIN if moving else published
+        with self._cond:
+            window = [s for s in self._samples if begin <= s.t <= fresh.t]
+        if len(window) >= 2:
+            columns = np.array([(s.t, s.roll, s.wing_right, s.wing_left, s.roll_rate) for s in window])
+            try:
+                estimator.add(t=columns[:, 0], roll=columns[:, 1], wing_right=columns[:, 2],
+                              wing_left=columns[:, 3], roll_rate=columns[:, 4])
+                estimator.update()
+            except Exception as problem:  # noqa: BLE001 - a failed fit keeps the estimates; the goal flies on
+                with self._cond:
+                    self._counts["internal_errors"] += 1
+                self.get_logger().error(f"cycle {command_id}: fitting the estimates failed: {problem!r}")
+        self.get_logger().debug(
+            f"cycle {command_id}: from roll {sample.roll:+.4f} rad at {sample.roll_rate:+.4f} rad/s, coasting "
+            f"{lead:.3f} s to {sample.roll + coasted:+.4f} at {start_rate:+.4f}: error {error:+.4f} rad; down "
+            f"{profile.predicted_roll:+.4f} rad (flown {result.flown_roll:+.4f}, end rate "
+            f"{result.final_roll_rate:+.4f}), return {profile.predicted_return_roll:+.4f} rad (flown "
+            f"{result.return_roll:+.4f}, end rate {result.return_roll_rate:+.4f}); cycle {cycle.predicted_roll:+.4f}"
+            f" rad; after: roll {fresh.roll:+.4f} at {fresh.roll_rate:+.4f} rad/s; start delay "
+            f"{self._start_delay:.4f} s")
+        self.get_logger().debug(
+            f"cycle {command_id}: planned in {planned - started:.3f} s ({len(answers)} planner calls), flown in "
+            f"{flown - planned:.3f} s, {len(window)} samples, {time.monotonic() - flown:.3f} s for the fit: "
+            f"{estimator.note}")
+        return fresh, cycle.predicted_roll
+
+    def _end(self, goal_handle, state: dict, reason: str) -> FlyRoll.Result:
+        """Set the goal's final state for ``reason`` and return its result."""
+        success = reason == REACHED
+        counter = ("goals_succeeded" if success else "goals_canceled" if reason == CANCELED
+                   else "goals_preempted" if reason == PREEMPTED else "goals_aborted")
+        with self._cond:
+            self._counts[counter] += 1
+        try:
+            if success:
+                goal_handle.succeed()
+            elif reason == CANCELED and goal_handle.is_cancel_requested:
+                goal_handle.canceled()
+            else:
+                goal_handle.abort()
+        except Exception as error:  # noqa: BLE001 - the action server went first (node shutting down)
+            self.get_logger().warning(f"goal state not set: {error!r}")
+        if not success:
+            self.get_logger().info(f"goal ended after {state['strokes']} strokes: {reason}")
+        return FlyRoll.Result(success=success, roll=float(state["roll"]), error=float(state["error"]),
+                              strokes=int(state["strokes"]), reason=reason)
+
+    # --- waiting (the goal's thread; the executor's other threads deliver what it waits for)
+    def _seq_now(self) -> int:
+        with self._cond:
+            return self._seq
+
+    def _wait_sample(self, *, after: int, not_before: float | None, timeout: float,
+                     interrupt: Callable[[], str] | None = None) -> _Sample | None:
+        """The first roll_state that arrived after arrival number ``after`` and is stamped at or after
+        ``not_before`` [s of rig time] (None: any stamp): a state the rig measured after the event ``after`` marks.
+        Gives up when no roll_state at all arrives for ``timeout`` [s], or (returning None) when ``interrupt()``
+        gives a reason."""
+        with self._cond:
+            seen, heard = self._seq, time.monotonic()
+            while True:
+                newer = []
+                for s in reversed(self._samples):  # the buffer is in arrival order
+                    if s.seq <= after:
+                        break
+                    newer.append(s)
+                fresh = [s for s in reversed(newer) if not_before is None or s.t >= not_before]
+                if fresh:
+                    return fresh[0]
+                if self._seq != seen:
+                    seen, heard = self._seq, time.monotonic()
+                if self._destroyed.is_set():
+                    raise _GoalEnded(SHUTTING_DOWN)
+                if interrupt is not None and interrupt():
+                    return None
+                if time.monotonic() - heard > timeout:
+                    raise _GoalEnded(f"no roll_state for {timeout:g} s (is the rig publishing roll_state?)")
+                self._cond.wait(POLL)
+
+    def _wait_result(self, command_id: int, *, timeout: float) -> tuple[StrokeResult, int]:
+        """The StrokeResult of ``command_id`` and the roll_state arrival count when it came."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while command_id not in self._results:
+                left = deadline - time.monotonic()
+                if self._destroyed.is_set():
+                    raise _GoalEnded(SHUTTING_DOWN)
+                if left <= 0.0:
+                    raise _GoalEnded(f"no StrokeResult for command {command_id} within {timeout:g} s")
+                self._cond.wait(min(left, POLL))
+            return self._results.pop(command_id)
+
+    def _call(self, client, request, *, timeout: float, what: str):
+        """A service call from the goal's thread: its response, or _GoalEnded with why there is none."""
+        deadline = time.monotonic() + timeout
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise _GoalEnded(f"no {what} service {client.srv_name} within {timeout:g} s (is planner_node running?)")
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda f: done.set())
+        while not future.done():
+            left = deadline - time.monotonic()
+            if left <= 0.0 or self._destroyed.is_set():
+                if hasattr(client, "remove_pending_request"):
+                    client.remove_pending_request(future)
+                raise _GoalEnded(f"no answer from {client.srv_name} within {timeout:g} s")
+            done.wait(min(left, POLL))
+        return future.result()
+
+    def _plan(self, *, roll: float, stroke_duration: float, command_id: int, timeout: float) -> DownstrokeProfile:
+        """The planner's /plan_roll answer for a down-stroke of ``roll`` [rad], asked again while it says "retry"."""
+        deadline = time.monotonic() + timeout
+        request = PlanRoll.Request(command=RollCommand(id=command_id, roll_angle=float(roll),
+                                                       stroke_duration=float(stroke_duration)))
+        while True:
+            answer = self._call(self._plan_client, request, timeout=max(deadline - time.monotonic(), 0.01),
+                                what="plan_roll").profile
+            if answer.feasible or "retry" not in answer.reason:
+                return answer
+            if time.monotonic() + RETRY_PAUSE > deadline:
+                raise _GoalEnded(f"the planner kept answering {answer.reason!r} for {timeout:g} s")
+            time.sleep(RETRY_PAUSE)
+
+    def _load_planner(self, estimates: ModelParams, *, reference: float, timeout: float) -> None:
+        """Give the planner the estimates (those of its parameters that differ), unless it has them already."""
+        wanted = {"c_star": estimates.c_star, "i_star": estimates.i_star, "u_star": estimates.u_star,
+                  "stroke_duration": reference}
+        if self._loaded and self._loaded["stroke_duration"] == reference and (
+                abs(wanted["c_star"] - self._loaded["c_star"]) <= RELOAD_RELATIVE * self._loaded["c_star"]
+                and abs(wanted["u_star"] - self._loaded["u_star"]) <= RELOAD_RELATIVE * self._loaded["u_star"]
+                and abs(wanted["i_star"] - self._loaded["i_star"]) <= RELOAD_I_STAR):
+            return
+        names = list(wanted)
+        current = self._call(self._get_client, GetParameters.Request(names=names), timeout=timeout,
+                             what="get_parameters").values
+        changes = [_double(name, wanted[name]) for name, value in zip(names, current)
+                   if value.type != ParameterType.PARAMETER_DOUBLE or value.double_value != wanted[name]]
+        if changes:
+            results = self._call(self._set_client, SetParameters.Request(parameters=changes), timeout=timeout,
+                                 what="set_parameters").results
+            refused = [f"{p.name}: {r.reason}" for p, r in zip(changes, results) if not r.successful]
+            with self._cond:
+                self._counts["planner_updates"] += 1
+                self._counts["planner_updates_refused"] += bool(refused)
+            if refused:
+                # The planner keeps (part of) its own model; the loop still closes on the measured roll.
+                self.get_logger().warning(f"the planner refused the estimates ({'; '.join(refused)})",
+                                          throttle_duration_sec=5.0)
+                self._loaded = {}
+                return
+        self._loaded = wanted
+
+    # --- diagnostics and exit
+    def _publish_diagnostics(self) -> None:
+        with self._cond:
+            counts = dict(self._counts)
+            estimates, note = self._estimator.estimates, self._estimator.note
+            flying = self._flying.locked()
+        problems = []
+        if counts["internal_errors"]:
+            problems.append(f"{counts['internal_errors']} internal errors")
+        if counts["planner_updates_refused"]:
+            problems.append(f"the planner refused the estimates {counts['planner_updates_refused']} times")
+        level = (DiagnosticStatus.ERROR if counts["internal_errors"] else DiagnosticStatus.WARN if problems
+                 else DiagnosticStatus.OK)
+        values = [*counts.items(), ("goal_active", flying), ("c_star_estimate", estimates.c_star),
+                  ("i_star_estimate", estimates.i_star), ("u_star_estimate", estimates.u_star),
+                  ("estimates_note", note), ("adapt", self._values["adapt"])]
+        status = DiagnosticStatus(level=level, name=DIAGNOSTICS_NAME, hardware_id="roll_controller",
+                                  message="; ".join(problems) if problems else "ok",
+                                  values=[KeyValue(key=k, value=str(v)) for k, v in values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(msg)
+
+    def begin_exit(self) -> Callable[[], bool]:
+        """SIGINT/SIGTERM: a flying goal ends (aborted) after its stroke; the node may go once none flies."""
+        self._stopping.set()
+        with self._cond:
+            self._cond.notify_all()
+        return lambda: not self._flying.locked()
+
+    def destroy_node(self) -> None:
+        self._stopping.set()
+        self._destroyed.set()
+        self._state_reader.close()
+        with self._cond:
+            self._cond.notify_all()
+        self._action.destroy()
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    return spin_node(ControllerNode, argv, executor=lambda: MultiThreadedExecutor(num_threads=EXECUTOR_THREADS))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""The closed loop without ROS: plan a cycle for the remaining error, fly it on an independent rig, correct C*, I*.
+
+The rig is the paper's equation of motion integrated by solve_ivp (tests/paper_rig.py) with C* = 1.5, I* = 0.1,
+never re-centred; the controller starts from C* = 1, I* = 0 (the issue's figures: 30° within 0.5° in at most 3
+cycles, 120° in at most 6, the residual rate falling).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from paper_rig import DEG, down_motion, fly, kinks_of_down, kinks_of_return, return_motion
+from rollflap_ros.control.adaptation import OnlineIdentification
+from rollflap_ros.control.cycle import plan_cycle, return_stroke
+from rollflap_ros.model.inverse import RollPlanner
+from rollflap_ros.model.params import ModelParams
+
+T_F, T_RETURN, RATE = 0.1, 0.3, 500.0
+HIDDEN = ModelParams(c_star=1.5, i_star=0.1)
+
+
+def _fly_cycle(cycle, roll, roll_rate):
+    """Fly a planned cycle on the paper rig; return the end state and the samples the rig would publish."""
+    down = cycle.down
+    (r1, v1), (t1, q1, _, a1, b1) = fly(
+        c_star=HIDDEN.c_star, i_star=HIDDEN.i_star, duration=T_F, roll=roll, roll_rate=roll_rate, sample_rate=RATE,
+        motion=down_motion(sweep_right=down.sweep_right, sweep_left=down.sweep_left, peak_right=down.peak_right,
+                           peak_left=down.peak_left, duration=T_F),
+        kinks=kinks_of_down(peak_right=down.peak_right, peak_left=down.peak_left, duration=T_F))
+    back = return_stroke(cycle)
+    (r2, v2), (t2, q2, _, a2, b2) = fly(
+        c_star=HIDDEN.c_star, i_star=HIDDEN.i_star, duration=back.duration, roll=r1, roll_rate=v1, sample_rate=RATE,
+        motion=return_motion(sweep_right=back.sweep_right, sweep_left=back.sweep_left,
+                             duration_right=back.duration_right, duration_left=back.duration_left),
+        kinks=kinks_of_return(duration_right=back.duration_right, duration_left=back.duration_left))
+    rest = np.arange(1, 11) / RATE
+    samples = dict(t=np.concatenate([rest - rest[-1] - 1.0 / RATE, t1, T_F + t2[1:], T_F + back.duration + rest]),
+                   roll=np.concatenate([roll + roll_rate * (rest - rest[-1] - 1.0 / RATE), q1, q2[1:],
+                                        r2 + v2 * rest]),
+                   wing_right=np.concatenate([np.zeros(10), a1, a2[1:], np.zeros(10)]),
+                   wing_left=np.concatenate([np.zeros(10), b1, b2[1:], np.zeros(10)]))
+    return (r2, v2), samples
+
+
+def _closed_loop(target, max_cycles):
+    estimates = ModelParams(c_star=1.0, i_star=0.0)
+    adaptation = OnlineIdentification(c_star=1.0, i_star=0.0, u_star=0.0, stroke_duration=T_F)
+    roll, rate, log = 0.0, 0.0, []
+    noise = np.random.default_rng(7)
+    for _ in range(max_cycles):
+        if abs(target - roll) <= 0.5 * DEG:
+            break
+        planner = RollPlanner(params=estimates, profile="triangular", reference_duration=T_F)
+        cycle = plan_cycle(plan_down=lambda r: planner.plan(roll=r, stroke_duration=T_F), params=estimates,
+                           stroke_duration=T_F, error=target - roll, roll_rate=rate, return_duration=T_RETURN)
+        assert cycle.feasible, cycle.reason
+        (roll, rate), samples = _fly_cycle(cycle, roll, rate)
+        samples["roll"] = samples["roll"] + noise.normal(0.0, 0.01 * DEG, samples["roll"].size)  # the encoder
+        adaptation.add(**samples)
+        estimates = adaptation.update()
+        log.append((roll, rate, cycle.predicted_roll, estimates))
+    return log
+
+
+@pytest.mark.parametrize("target_deg, max_cycles", [(30.0, 3), (120.0, 6)])
+def test_the_loop_reaches_the_target_on_a_rig_it_does_not_know(target_deg, max_cycles):
+    log = _closed_loop(target_deg * DEG, max_cycles)
+    roll, rate, _, estimates = log[-1]
+    assert abs(roll - target_deg * DEG) <= 0.5 * DEG, [math.degrees(r[0]) for r in log]
+    assert abs(rate) < abs(log[0][1]) / 10  # the residual rate falls as the model is corrected
+    assert estimates.c_star == pytest.approx(HIDDEN.c_star, rel=0.03)
+    assert estimates.i_star == pytest.approx(HIDDEN.i_star, abs=0.02)
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return RollPlanner(params=ModelParams(c_star=1.0), profile="triangular", reference_duration=T_F)
+
+
+def test_an_error_beyond_one_cycle_gets_the_largest_cycle_towards_it(planner):
+    params = ModelParams(c_star=1.0)
+    cycle = plan_cycle(plan_down=lambda r: planner.plan(roll=r, stroke_duration=T_F), params=params,
+                       stroke_duration=T_F, error=170 * DEG, roll_rate=0.0, return_duration=T_RETURN)
+    assert cycle.feasible and "left for the next" in cycle.reason
+    assert 30 * DEG < cycle.predicted_roll < 170 * DEG
+    # the cycle that nets a positive roll starts with the largest down-stroke the other way
+    low, _ = planner.reachable_range(stroke_duration=T_F)
+    assert cycle.requested_roll == pytest.approx(low)
+
+
+@pytest.mark.parametrize("error", [math.nan, math.inf])
+def test_a_malformed_error_is_refused(planner, error):
+    params = ModelParams(c_star=1.0)
+    with pytest.raises(ValueError, match="error"):
+        plan_cycle(plan_down=lambda r: planner.plan(roll=r, stroke_duration=T_F), params=params,
+                   stroke_duration=T_F, error=error, roll_rate=0.0, return_duration=T_RETURN)

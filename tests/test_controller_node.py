@@ -1,0 +1,317 @@
+"""controller_node over real DDS: the installed planner, a continuous sim and the controller as child processes.
+
+The sim hides its model (C* = 1.5, I* = 0.1) from a planner and a controller that start from C* = 1, I* = 0, and
+runs continuously (``trial_from_rest:=false``): every stroke starts where the last one left the body, and every
+cycle's return is flown. What a goal achieved is judged from /roll_state, the rig's own measurement, read by this
+test after the result: never from the controller's own result alone. One set of nodes serves the whole module (each
+start costs seconds on a loaded machine); the tests run in file order and each measures from where the body is.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+
+from rollflap_ros.harness.node_process import NodeProcess
+from support import installed_executable
+
+pytestmark = pytest.mark.ros
+TRUE_C, TRUE_I = 1.5, 0.1
+# Fast mode: roll_state stamped with the physics' own time (a realtime sim on a loaded machine falls behind the wall
+# clock it stamps with, which stretches the time axis the identification sees); at 10 kHz physics it runs at about
+# real time on a 2-core machine, and its 500 Hz states stay what one reader takes.
+SIM = ["-p", "trial_from_rest:=false", "-p", f"c_star:={TRUE_C}", "-p", f"i_star:={TRUE_I}", "-p", "time_mode:=fast",
+       "-p", "physics_rate:=10000.0"]
+TOLERANCE = math.radians(0.5)
+# rollflap_ros.controller_node's default; the test's own copy, so that a changed default is noticed.
+RATE_TOLERANCE = 0.005
+COMMAND_ID_BASE = 0x40000000
+
+
+class Rig:
+    """The test's view of the running nodes: a FlyRoll client and everything the rig publishes."""
+
+    def __init__(self, context) -> None:
+        import rclpy
+        from rclpy.action import ActionClient
+        from rclpy.qos import qos_profile_sensor_data
+
+        from rollflap_ros.action import FlyRoll
+        from rollflap_ros.messages import RELIABLE_QOS
+        from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
+
+        self.node = rclpy.create_node("controller_test", context=context)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.states: list = []    # (arrival index, RollState)
+        self.profiles: list = []  # (arrival index, DownstrokeProfile) of the controller's ids
+        self.results: list = []   # (arrival index, StrokeResult) of the controller's ids
+        self._n = 0
+        self.node.create_subscription(RollState, "roll_state", self._keep(self.states), qos_profile_sensor_data)
+        self.node.create_subscription(DownstrokeProfile, "downstroke_profile", self._keep(self.profiles, ours=True),
+                                      RELIABLE_QOS)
+        self.node.create_subscription(StrokeResult, "stroke_result", self._keep(self.results, ours=True),
+                                      RELIABLE_QOS)
+        self.client = ActionClient(self.node, FlyRoll, "fly_roll")
+        self.FlyRoll = FlyRoll
+
+    def _keep(self, into: list, *, ours: bool = False):
+        def keep(msg) -> None:
+            if ours and msg.command_id < COMMAND_ID_BASE:
+                return
+            self._n += 1
+            into.append((self._n, msg))
+            del into[:-20000]
+        return keep
+
+    def spin_until(self, predicate, *, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+        return predicate()
+
+    def roll_now(self) -> tuple[float, float, float, float]:
+        """(roll [rad], rate [rad/s], wing_right, wing_left [rad]) of a roll_state that arrived after this call."""
+        mark = self._n
+        assert self.spin_until(lambda: any(n > mark for n, _ in self.states[-5:]), timeout=5.0), "no roll_state"
+        msg = next(m for n, m in self.states if n > mark)
+        return msg.roll, msg.roll_rate, msg.wing_right, msg.wing_left
+
+    def send(self, *, feedback: list | None = None, **goal):
+        """Send a FlyRoll goal; its accepted goal handle."""
+        future = self.client.send_goal_async(
+            self.FlyRoll.Goal(**goal),
+            feedback_callback=None if feedback is None else (lambda m: feedback.append((self._tick(), m.feedback))))
+        assert self.spin_until(future.done, timeout=10.0), "goal not answered"
+        handle = future.result()
+        assert handle.accepted
+        return handle
+
+    def _tick(self) -> int:
+        self._n += 1
+        return self._n
+
+    def result(self, handle, *, timeout: float = 60.0):
+        """The wrapped result (``.status``, ``.result``) of a goal, and the arrival index when it came."""
+        future = handle.get_result_async()
+        assert self.spin_until(future.done, timeout=timeout), "no result"
+        return future.result(), self._tick()
+
+    def fly(self, *, timeout: float = 60.0, **goal):
+        feedback: list = []
+        first = len(self.profiles)
+        answer, _ = self.result(self.send(feedback=feedback, **goal), timeout=timeout)
+        return answer, [f for _, f in feedback], [p for _, p in self.profiles[first:]]
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    import rclpy
+
+    logs = tmp_path_factory.mktemp("controller")
+    processes = [
+        NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0"],
+                    logs / "planner.log"),
+        NodeProcess([installed_executable("sim_node"), "--ros-args", *SIM], logs / "sim.log"),
+        NodeProcess([installed_executable("controller_node")], logs / "controller.log"),
+    ]
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    try:
+        view = Rig(context)
+        view.processes = processes
+        assert view.client.wait_for_server(timeout_sec=60.0), [p.output() for p in processes]
+        assert view.spin_until(lambda: len(view.states) > 10, timeout=30.0), processes[1].output()
+        view.spin_until(lambda: False, timeout=0.5)  # the controller's topics match the rig's
+        yield view
+    finally:
+        rclpy.try_shutdown(context=context)
+        for process in processes:
+            process.stop()
+
+
+def output(rig) -> str:
+    return "\n".join(p.output()[-3000:] for p in rig.processes)
+
+
+def _reached(rig, answer, feedback, *, target: float, most: int) -> float:
+    """Check a goal that should have reached ``target`` [rad] within ``most`` strokes; the residual [rad]."""
+    from action_msgs.msg import GoalStatus
+
+    roll, rate, _, _ = rig.roll_now()  # the rig's measurement, after the result
+    result = answer.result
+    assert answer.status == GoalStatus.STATUS_SUCCEEDED, (result, output(rig))
+    assert result.success and result.reason == "reached"
+    assert abs(target - roll) <= TOLERANCE, (math.degrees(roll), math.degrees(target), result)
+    assert abs(rate) <= 2 * RATE_TOLERANCE, rate  # at rest: the drift after the result stays tiny
+    assert 1 <= result.strokes <= most, result
+    assert [f.stroke for f in feedback] == list(range(1, result.strokes + 1))  # one feedback per stroke
+    assert abs(result.roll - roll) < math.radians(0.1)  # the result's roll is what the rig measures
+    # A relative target counts from the roll at acceptance, which the test only knows from its own reading before
+    # the goal: the body drifts by up to RATE_TOLERANCE for the second between the two.
+    assert abs(result.error - (target - result.roll)) < 1e-3 + 2 * RATE_TOLERANCE
+    return target - roll
+
+
+def test_30_then_120_deg_goals_are_reached_within_half_a_degree_and_the_residual_rate_falls(rig):
+    answer, feedback, profiles = rig.fly(target_roll=math.radians(30.0))
+    residual = _reached(rig, answer, feedback, target=math.radians(30.0), most=3)
+    rates = [abs(f.roll_rate) for f in feedback]
+    print("30 deg:", [(math.degrees(f.roll), f.roll_rate, f.c_star_estimate, f.i_star_estimate) for f in feedback],
+          "residual", math.degrees(residual))
+    assert rates[-1] <= RATE_TOLERANCE and (len(rates) == 1 or rates[-1] < max(rates[:-1]))
+    # Every profile the controller sent carries its return, and the rig flew it (return fields measured).
+    assert len(profiles) == answer.result.strokes
+    for p in profiles:
+        assert p.return_duration_right > 0.0 and p.return_duration_left > 0.0
+        assert math.isfinite(p.predicted_return_roll)
+    flown = {r.command_id: r for _, r in rig.results}
+    for p in profiles:
+        assert flown[p.command_id].status == "flown" and math.isfinite(flown[p.command_id].return_roll)
+    # Feedback: the prediction is the cycle's (down-stroke and return) and the estimates move off the wrong start.
+    assert all(math.isfinite(f.predicted_roll) for f in feedback)
+
+    start, _, _, _ = rig.roll_now()
+    answer, feedback, profiles = rig.fly(target_roll=math.radians(120.0), relative=True)
+    residual = _reached(rig, answer, feedback, target=start + math.radians(120.0), most=6)
+    print("120 deg:", [(math.degrees(f.roll), f.roll_rate, f.c_star_estimate, f.i_star_estimate) for f in feedback],
+          "residual", math.degrees(residual))
+    assert abs(feedback[-1].roll_rate) <= RATE_TOLERANCE
+
+
+@pytest.mark.parametrize("goal, words", [
+    ({"target_roll": math.nan}, "target_roll"),
+    ({"target_roll": math.inf}, "target_roll"),
+    ({"target_roll": 0.1, "tolerance": -0.01}, "tolerance"),
+    ({"target_roll": 0.1, "tolerance": math.nan}, "tolerance"),
+    ({"target_roll": 0.1, "stroke_duration": 20.0}, "stroke_duration"),
+    ({"target_roll": 0.1, "stroke_duration": -0.1}, "stroke_duration"),
+    ({"target_roll": 0.1, "stroke_duration": math.nan}, "stroke_duration"),
+], ids=["nan_target", "inf_target", "negative_tolerance", "nan_tolerance", "long_stroke", "negative_stroke",
+        "nan_stroke"])
+def test_a_malformed_goal_is_aborted_at_once_with_its_reason_and_flies_nothing(rig, goal, words):
+    from action_msgs.msg import GoalStatus
+
+    before = len(rig.profiles)
+    answer, feedback, _ = rig.fly(timeout=10.0, **goal)
+    assert answer.status == GoalStatus.STATUS_ABORTED
+    assert not answer.result.success and answer.result.strokes == 0 and feedback == []
+    assert answer.result.reason.startswith("malformed goal") and words in answer.result.reason, answer.result.reason
+    rig.spin_until(lambda: False, timeout=0.2)
+    assert len(rig.profiles) == before
+
+
+def test_cancel_ends_the_goal_after_the_stroke_in_the_air_with_the_wings_back_at_the_start_pose(rig):
+    from action_msgs.msg import GoalStatus
+
+    first = len(rig.profiles)
+    handle = rig.send(target_roll=math.radians(120.0), relative=True)
+    assert rig.spin_until(lambda: len(rig.profiles) > first, timeout=20.0), output(rig)
+    flying = rig.profiles[first][1].command_id
+    cancel = handle.cancel_goal_async()
+    answer, _ = rig.result(handle)
+    assert rig.spin_until(cancel.done, timeout=5.0)
+    assert answer.status == GoalStatus.STATUS_CANCELED, answer.result
+    assert answer.result.reason == "canceled" and answer.result.strokes == 1 and not answer.result.success
+    assert [p.command_id for _, p in rig.profiles[first:]] == [flying]  # no stroke after the cancel
+    flown = {r.command_id: r for _, r in rig.results}
+    assert flown[flying].status == "flown" and math.isfinite(flown[flying].return_roll)
+    _, _, wing_right, wing_left = rig.roll_now()
+    assert abs(wing_right) < 1e-6 and abs(wing_left) < 1e-6, (wing_right, wing_left)
+
+
+def test_a_newer_goal_preempts_the_running_one_after_its_stroke_then_runs(rig):
+    from action_msgs.msg import GoalStatus
+
+    start, _, _, _ = rig.roll_now()
+    first = len(rig.profiles)
+    old = rig.send(target_roll=math.radians(120.0), relative=True)
+    assert rig.spin_until(lambda: len(rig.profiles) > first, timeout=20.0), output(rig)
+    old_id = rig.profiles[first][1].command_id
+    feedback: list = []
+    back = start + math.radians(10.0)  # most of the way back to where the old goal started
+    new = rig.send(target_roll=back, feedback=feedback)
+    old_answer, _ = rig.result(old)
+    assert old_answer.status == GoalStatus.STATUS_ABORTED
+    assert old_answer.result.reason == "preempted by a newer goal" and old_answer.result.strokes == 1
+    new_answer, _ = rig.result(new)
+    _reached(rig, new_answer, [f for _, f in feedback], target=back, most=3)
+    # One stroke at a time: the new goal's first profile went out after the old goal's stroke had landed.
+    landed = next(n for n, r in rig.results if r.command_id == old_id)
+    new_profiles = [(n, p) for n, p in rig.profiles[first:] if p.command_id != old_id]
+    assert len(new_profiles) == new_answer.result.strokes and new_profiles[0][0] > landed
+
+
+def test_the_controller_reports_on_diagnostics_and_exits_0_on_ctrl_c(rig):
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    seen = []
+    rig.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: seen.extend(
+        s for s in m.status if s.name == "rollflap_ros: controller"), 10)
+    assert rig.spin_until(lambda: seen, timeout=5.0)
+    values = {kv.key: kv.value for kv in seen[-1].values}
+    assert int(values["goals_accepted"]) >= 11 and int(values["goals_succeeded"]) >= 3
+    assert int(values["goals_canceled"]) == 1 and int(values["goals_preempted"]) == 1
+    assert int(values["goals_malformed"]) == 7 and int(values["strokes_flown"]) >= 4
+    assert float(values["c_star_estimate"]) > 0.0
+    controller = rig.processes[2]
+    assert controller.stop() == 0
+    text = controller.log_path.read_text()
+    assert "Traceback" not in text, text
+
+
+# --- the node's pure parts (no DDS)
+
+@pytest.mark.parametrize("rate", [0.3, -0.05, 1e-3])
+def test_coast_is_the_closed_form_of_a_body_damped_by_both_resting_wings(rate):
+    """At U = 0 with the wings at rest, (1 + 2I*) ψ̈ = -2C* ψ̇|ψ̇|: ψ̇(t) = ψ̇₀/(1 + kψ̇₀t), ψ = ln(1 + kψ̇₀t)/k
+    (k = 2C*/(1 + 2I*), for ψ̇₀ > 0, and odd in ψ̇₀)."""
+    from rollflap_ros.controller_node import coast
+    from rollflap_ros.model.params import ModelParams
+
+    k, t = 2 * TRUE_C / (1 + 2 * TRUE_I), 2.5
+    a = abs(rate)
+    expected = math.copysign(math.log1p(k * a * t) / k, rate), math.copysign(a / (1 + k * a * t), rate)
+    got = coast(params=ModelParams(c_star=TRUE_C, i_star=TRUE_I), stroke_duration=0.1, roll_rate=rate, duration=t)
+    assert got == pytest.approx(expected, rel=1e-6, abs=1e-12)
+    assert coast(params=ModelParams(c_star=1.0), stroke_duration=0.1, roll_rate=rate, duration=0.0) == (0.0, rate)
+
+
+def test_goal_settings_fill_the_defaults_and_name_the_bad_field():
+    from rollflap_ros.action import FlyRoll
+    from rollflap_ros.controller_node import goal_settings
+
+    defaults = dict(tolerance=0.01, max_strokes=10, stroke_duration=0.1)
+    goal = goal_settings(FlyRoll.Goal(target_roll=0.5), **defaults)
+    assert (goal.target_roll, goal.tolerance, goal.max_strokes, goal.stroke_duration) == (0.5, 0.01, 10, 0.1)
+    goal = goal_settings(FlyRoll.Goal(target_roll=-0.5, relative=True, tolerance=0.02, max_strokes=3,
+                                      stroke_duration=0.2), **defaults)
+    assert (goal.relative, goal.tolerance, goal.max_strokes, goal.stroke_duration) == (True, 0.02, 3, 0.2)
+    with pytest.raises(ValueError, match="stroke_duration must be 0 .* within \\[0.005, 10\\] s, got 0.001"):
+        goal_settings(FlyRoll.Goal(target_roll=0.5, stroke_duration=0.001), **defaults)
+
+
+def test_a_planner_answer_reads_back_as_its_plan_and_a_cycle_profile_carries_the_return():
+    from rollflap_ros.messages import cycle_profile, plan_from_profile, profile_msg, return_from_msg
+    from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlanner
+    from rollflap_ros.model.params import ModelParams
+    from rollflap_ros.model.return_stroke import plan_return
+
+    params = ModelParams(c_star=1.0)  # the planner's default model: its table is quick to build
+    planner = RollPlanner(params=params, profile="triangular", limits=PlannerLimits(), policy=PlannerPolicy(),
+                          reference_duration=0.1)
+    plan = planner.plan(roll=math.radians(25.0), stroke_duration=0.1)
+    msg = profile_msg(plan, command_id=7, trajectory_rate=500.0)
+    assert plan_from_profile(msg) == plan
+    back = plan_return(params=params, stroke_duration=0.1, profile=plan.profile, sweep_right=plan.sweep_right,
+                       sweep_left=plan.sweep_left, duration=0.3)
+    cycle = cycle_profile(msg, return_plan=back, command_id=COMMAND_ID_BASE + 3)
+    assert cycle.command_id == COMMAND_ID_BASE + 3 and msg.command_id == 7  # a copy; the answer is left alone
+    assert math.isnan(msg.predicted_return_roll) and return_from_msg(msg) is None
+    stroke = return_from_msg(cycle)
+    assert (stroke.duration_right, stroke.duration_left) == (back.duration_right, back.duration_left)
+    assert max(stroke.duration_right, stroke.duration_left) == pytest.approx(0.3)
+    assert (cycle.predicted_return_roll, cycle.predicted_return_roll_rate) == (back.predicted_roll,
+                                                                               back.predicted_roll_rate)
+    assert len(cycle.trajectory.points) == len(msg.trajectory.points) > 0
