@@ -57,7 +57,7 @@ def main() -> int:
     args = parser.parse_args()
     domain = isolate_ros_environment()
     work = Path(tempfile.mkdtemp(prefix="bench_fly-"))
-    rig = ["-p", "trial_from_rest:=false", *(f"-p{name}:={value}" for name, value in HIDDEN.items())]
+    rig = ["-p", "trial_from_rest:=false", *(a for name, value in HIDDEN.items() for a in ("-p", f"{name}:={value}"))]
     nodes = [NodeProcess([installed_executable("planner_node")], work / "planner.log"),
              NodeProcess([installed_executable("sim_node"), "--ros-args", *rig], work / "sim.log"),
              NodeProcess([installed_executable("controller_node")], work / "controller.log")]

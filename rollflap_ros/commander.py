@@ -43,7 +43,8 @@ class Commander(Node):
             if profiles else None
         self._sent: dict[int, tuple[Exchange, float]] = {}
         self.states: list[tuple[float, RollState]] = []
-        self.create_subscription(DownstrokeProfile, "downstroke_profile", self._on_profile, RELIABLE_QOS)
+        self._answers = self.create_subscription(DownstrokeProfile, "downstroke_profile", self._on_profile,
+                                                 RELIABLE_QOS)
         self.create_subscription(StrokeResult, "stroke_result", self._on_result, RELIABLE_QOS)
         if record_states:
             self.create_subscription(RollState, "roll_state", self._on_state, qos_profile_sensor_data)
@@ -55,7 +56,15 @@ class Commander(Node):
         prefix = self.get_namespace().rstrip("/")
         own = 1 if self._profiles is not None else 0
         return self._spin_until(lambda: self._commands.get_subscription_count() > 0
-                                and self.count_publishers(f"{prefix}/downstroke_profile") >= 1 + own, timeout)
+                                and self.count_publishers(f"{prefix}/downstroke_profile") >= 1 + own
+                                and self._answers_matched(), timeout)
+
+    def _answers_matched(self) -> bool:
+        """Whether our downstroke_profile reader has matched every publisher the graph shows: an answer published
+        before that is never delivered to us (a busy machine can take seconds to match)."""
+        count = getattr(self._answers, "get_publisher_count", None)  # rclpy >= 7 (Jazzy) has it
+        prefix = self.get_namespace().rstrip("/")
+        return count is None or count() >= self.count_publishers(f"{prefix}/downstroke_profile")
 
     def wait_for_rig(self, *, timeout: float) -> bool:
         """Spin until a rig (sim or driver) listens to /downstroke_profile and publishes /stroke_result."""

@@ -31,7 +31,8 @@ Command ids: the controller's profiles carry ids ``COMMAND_ID_BASE + n`` (n coun
 controllers on one rig would share the range: run one per namespace.
 
 Timing. At U = 0 a body's rate decays only as 1/t, so the body coasts on while a cycle is fitted and planned
-(seconds). Each cycle is therefore planned for the state the controller's model predicts (:func:`coast`) at a start
+(seconds). Each cycle is therefore planned for the state the controller's model predicts
+(:func:`rollflap_ros.control.cycle.coast`) at a start
 ``lead`` seconds of rig time (roll_state stamps) after its measurement, and its profile is published when roll_state
 reaches that time, less the delay from publication to the stroke's start that the last cycle measured (the wings
 leaving the start pose). The lead is 1.5 times the last planning time (2 s at first); a plan that misses its start
@@ -70,12 +71,12 @@ from rclpy.validate_node_name import validate_node_name
 
 from rollflap_ros.action import FlyRoll
 from rollflap_ros.control.adaptation import OnlineIdentification
-from rollflap_ros.control.cycle import plan_cycle
+from rollflap_ros.control.cycle import coast, plan_cycle
+from rollflap_ros.control.goal import GoalSettings, goal_settings
 from rollflap_ros.domain.outcome import FLOWN
 from rollflap_ros.messages import ANSWER_QOS, PLAN_SERVICE_QOS, RELIABLE_QOS, cycle_profile, plan_from_profile
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import ModelParams
-from rollflap_ros.model.return_stroke import predict
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, RollState, StrokeResult
 from rollflap_ros.node_main import spin_node
 from rollflap_ros.ros_params import MODEL_PARAMS, ParamSpec, check_choices, declare, merged
@@ -85,9 +86,9 @@ from rollflap_ros.srv import PlanRoll
 # family decides the return's).
 ESTIMATE_PARAMS = frozenset(("c_star", "i_star", "u_star", "stroke_duration"))
 CONTROLLER_PARAMS = tuple(spec for spec in MODEL_PARAMS if spec.name in ESTIMATE_PARAMS) + (
-    ParamSpec("tolerance", math.radians(0.5), "a goal's tolerance on |target - roll| when it gives 0", "rad",
+    ParamSpec("tolerance", math.radians(0.5), "a goal's tolerance on abs(target - roll) when it gives 0", "rad",
               1e-6, math.pi),
-    ParamSpec("rate_tolerance", 0.005, "a goal is reached only with |roll rate| at most this", "rad/s", 1e-6, 10.0),
+    ParamSpec("rate_tolerance", 0.005, "a goal is reached only with abs(roll rate) at most this", "rad/s", 1e-6, 10.0),
     ParamSpec("hold_time", 1.0, "a goal is reached only if the model has the coasting body still within the "
               "tolerance this long later", "s", 0.0, 60.0),
     ParamSpec("max_strokes", 10, "a goal's most strokes when it gives 0", "", 1, 10000),
@@ -139,77 +140,6 @@ MAX_STROKES = "max_strokes reached"
 CANCELED = "canceled"
 PREEMPTED = "preempted by a newer goal"
 SHUTTING_DOWN = "the controller is shutting down"
-
-
-@dataclass(frozen=True)
-class GoalSettings:
-    """A FlyRoll goal with its defaults filled in: target roll [rad] (relative not yet added), tolerance [rad], most
-    strokes, down-stroke duration [s]."""
-
-    target_roll: float
-    relative: bool
-    tolerance: float
-    max_strokes: int
-    stroke_duration: float
-
-
-def goal_settings(goal, *, tolerance: float, max_strokes: int, stroke_duration: float) -> GoalSettings:
-    """A FlyRoll goal checked, with 0 fields replaced by the defaults given (rad, count, s).
-
-    Raises
-    ------
-    ValueError
-        The goal is malformed; the message says which field and why.
-    """
-    target = float(goal.target_roll)
-    if not math.isfinite(target):
-        raise ValueError(f"target_roll must be a finite number of rad, got {target!r}")
-    given = float(goal.tolerance)
-    if not (math.isfinite(given) and given >= 0.0):
-        raise ValueError(f"tolerance must be finite and >= 0 rad (0: the node's {tolerance:g} rad), got {given!r}")
-    duration = float(goal.stroke_duration)
-    low, high = STROKE_DURATION_RANGE
-    if duration != 0.0 and not (low <= duration <= high):
-        raise ValueError(f"stroke_duration must be 0 (the node's {stroke_duration:g} s) or within [{low:g}, {high:g}] "
-                         f"s, got {duration!r}")
-    return GoalSettings(target_roll=target, relative=bool(goal.relative), tolerance=given or tolerance,
-                        max_strokes=int(goal.max_strokes) or max_strokes, stroke_duration=duration or stroke_duration)
-
-
-class _Rest:
-    """Both wings held at the stroke-start pose for ``duration`` [s]: a stroke for return_stroke.predict."""
-
-    kinks: tuple[float, ...] = ()
-
-    def __init__(self, duration: float) -> None:
-        self.duration = duration
-
-    def wings(self, *, t):
-        zero = np.zeros_like(np.asarray(t, dtype=float))
-        return zero, zero, zero, zero
-
-
-def coast(*, params: ModelParams, stroke_duration: float, roll_rate: float, duration: float) -> tuple[float, float]:
-    """What the body does with the wings at rest at the stroke-start pose for ``duration`` [s], in the model.
-
-    Parameters
-    ----------
-    params : ModelParams
-        C*, I*, U, U referring to ``stroke_duration`` [s].
-    roll_rate : float
-        ψ̇ [rad/s] at the start.
-    duration : float
-        How long it coasts [s], >= 0.
-
-    Returns
-    -------
-    roll, roll_rate : float
-        The roll it adds [rad] and its rate at the end [rad/s] (both wings damp it: at U = 0, ψ̇(t) = ψ̇₀/(1 + kψ̇₀t)
-        with k = 2C*/(1 + 2I*) for ψ̇₀ > 0).
-    """
-    if duration <= 0.0 or roll_rate == 0.0:
-        return 0.0, float(roll_rate)
-    return predict(params=params, stroke_duration=stroke_duration, stroke=_Rest(duration), initial_roll_rate=roll_rate)
 
 
 @dataclass(frozen=True)

@@ -4,9 +4,23 @@ Flies each DownstrokeProfile from ``downstroke_profile`` (in order) and streamed
 ``wing_commands`` (sensor_msgs/JointState) through a servo model and the roll model; publishes
 ``roll_state`` (RollState, source "sim") and ``joint_states`` at ``publish_rate`` with sensor-data QoS, one
 StrokeResult on ``stroke_result`` per profile that carries a stroke, and ``/diagnostics``. ``~/reset``
-(std_srvs/Trigger) puts the rig back at rest at ψ = 0 (in either mode). ``time_mode`` "realtime" follows the wall
-clock; "fast" runs as fast as it can and publishes ``/clock``. Topic names are relative (``-r __ns:=/rig_a`` moves
-them), ``/diagnostics`` and ``/clock`` are global.
+(std_srvs/Trigger) puts the rig back at rest at ψ = 0 (in either mode). Topic names are relative
+(``-r __ns:=/rig_a`` moves them), ``/diagnostics`` and ``/clock`` are global.
+
+Time (``time_mode``):
+
+- "realtime": the physics keeps to the wall clock. Each timer callback runs as many ticks as the monotonic clock
+  says are due since the origin (the first callback), at most MAX_CATCH_UP of them (:class:`TickBudget`, the
+  arithmetic without ROS): a missed timer period is made up in the next callback. When more are due (the process
+  was stopped, a debugger, a long stall) the excess is dropped instead of raced through: the origin moves on by the
+  dropped ticks, the stamps jump by as much, a throttled warning says so and /diagnostics counts it
+  (``realtime_dropped_s``, total; ``realtime_catch_up_max``, the most ticks one callback ran).
+- "fast": runs as fast as it can from sim time 0 and publishes ``/clock``.
+
+In both, everything is stamped with the time it describes, not the time it is published: the stamp origin plus
+the physics time (plus the dropped time, realtime). The origin is the ROS time at the first callback (realtime) or
+0 (fast), so consecutive ``roll_state`` stamps differ by exactly publish stride x 1/physics_rate, and a stamp span
+is the physics time it covers (``sim_time`` on /diagnostics; /diagnostics is stamped with the latest tick's time).
 
 How strokes follow each other (``trial_from_rest``):
 
@@ -47,6 +61,7 @@ import math
 import sys
 import time
 from collections import Counter
+from typing import NamedTuple
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -63,6 +78,7 @@ from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, SUPERSEDED,
 from rollflap_ros.domain.periods import PeriodStats
 from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
                                    ticket_from_msg)
+from rollflap_ros.model import checks
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from rollflap_ros.node_main import spin_node
@@ -121,8 +137,79 @@ STATUS_COUNTERS = {FLOWN: "strokes_flown", INTERRUPTED: "strokes_interrupted", S
 
 # In fast mode one timer callback runs physics for this long [s] of wall time, then lets the executor serve topics.
 FAST_SLICE = 0.005
+# In realtime mode one timer callback runs at most this many physics ticks (50 ms at the default 1 kHz): a stall is
+# made up by up to this much, the rest of it dropped, so a callback never keeps the executor from topics for long.
+MAX_CATCH_UP = 50
+# The throttle of the warning that realtime time was dropped [s].
+DROP_WARNING_PERIOD = 5.0
 # /diagnostics reports the physics timer's wall-clock periods (callback start to callback start) over this window [s].
 TIMER_STATS_WINDOW = 10.0
+
+
+class TicksDue(NamedTuple):
+    """One timer callback's share of the physics: ``run`` ticks to run now, ``dropped`` ticks skipped before them."""
+
+    run: int
+    dropped: int
+
+
+class TickBudget:
+    """How many physics ticks of ``dt`` the wall clock says are due, in realtime mode (no ROS, no clock of its own).
+
+    The origin is the monotonic time of :meth:`anchor` (or of the first :meth:`due`). Tick k (k = 1, 2, ...)
+    describes origin + k * dt and is due once the clock is within half a tick of it, so timer jitter below half a
+    period does not make callbacks alternate between 0 and 2 ticks. One :meth:`due` grants at most
+    ``max_catch_up`` ticks; the excess is dropped: the origin moves on by the dropped ticks (so only the cap is run,
+    the latest ticks, and the budget is caught up afterwards), and :attr:`dropped_ticks` counts them.
+
+    Parameters
+    ----------
+    dt : float
+        Physics step [s], > 0.
+    max_catch_up : int
+        Most ticks one :meth:`due` grants, >= 1.
+    """
+
+    def __init__(self, *, dt: float, max_catch_up: int = MAX_CATCH_UP) -> None:
+        self.dt = checks.positive("dt", dt, unit="s")
+        if not (isinstance(max_catch_up, int) and not isinstance(max_catch_up, bool) and max_catch_up >= 1):
+            checks.fail("max_catch_up", "an int >= 1", max_catch_up)
+        self.max_catch_up = max_catch_up
+        self._origin: float | None = None
+        self.granted = 0        # ticks granted since the origin
+        self.dropped_ticks = 0  # ticks dropped since the origin
+        self.max_run = 0        # most ticks one due() granted
+
+    @property
+    def anchored(self) -> bool:
+        return self._origin is not None
+
+    def anchor(self, *, now: float) -> None:
+        """Take the monotonic time ``now`` [s] as the origin (tick 0); once: later calls change nothing."""
+        checks.finite("now", now)
+        if self._origin is None:
+            self._origin = float(now)
+
+    def due(self, *, now: float) -> TicksDue:
+        """The ticks to run at monotonic time ``now`` [s] (the first call anchors there and grants none)."""
+        self.anchor(now=now)
+        target = math.floor((now - self._origin) / self.dt + 0.5) - self.dropped_ticks
+        run = max(0, target - self.granted)  # a clock that went back grants nothing
+        dropped = max(0, run - self.max_catch_up)
+        run -= dropped
+        self.dropped_ticks += dropped
+        self.granted += run
+        self.max_run = max(self.max_run, run)
+        return TicksDue(run=run, dropped=dropped)
+
+    def time_of(self, *, ticks: int) -> float:
+        """The time [s since the origin] that the state after ``ticks`` ticks describes: dropped time included."""
+        return (ticks + self.dropped_ticks) * self.dt
+
+    @property
+    def dropped_time(self) -> float:
+        """Time dropped since the origin [s]."""
+        return self.dropped_ticks * self.dt
 
 
 def check_values(*, values: dict) -> None:
@@ -199,6 +286,8 @@ class SimNode(Node):
         self._dt = 1.0 / self._values["physics_rate"]
         self._publish_every = publish_stride(values=self._values)
         self._timer_stats = PeriodStats.over(rate=self._values["physics_rate"], window=TIMER_STATS_WINDOW)
+        self._budget = TickBudget(dt=self._dt)  # realtime mode only
+        self._origin_ns: int | None = None       # ROS time of the budget's origin [ns] (realtime)
 
         self._roll_state = self.create_publisher(RollState, "roll_state", qos_profile_sensor_data)
         self._joint_states = self.create_publisher(JointState, "joint_states", qos_profile_sensor_data)
@@ -319,7 +408,22 @@ class SimNode(Node):
 
     def _on_timer(self) -> None:
         self._timer_stats.tick(time.perf_counter())
-        self._step()
+        self._realtime_origin()
+        due = self._budget.due(now=time.monotonic())
+        if due.dropped:
+            self.get_logger().warning(
+                f"realtime physics fell behind the wall clock by more than {self._budget.max_catch_up} ticks: "
+                f"dropped {due.dropped * self._dt:.3f} s (the stamps jump by as much; "
+                f"{self._budget.dropped_time:.3f} s in all)", throttle_duration_sec=DROP_WARNING_PERIOD)
+        for _ in range(due.run):
+            self._step()
+
+    def _realtime_origin(self) -> int:
+        """The ROS time [ns] of the realtime origin, taken with the tick budget's at the first need."""
+        if self._origin_ns is None:
+            self._origin_ns = self.get_clock().now().nanoseconds
+            self._budget.anchor(now=time.monotonic())
+        return self._origin_ns
 
     def _on_fast_timer(self) -> None:
         self._timer_stats.tick(time.perf_counter())
@@ -329,10 +433,13 @@ class SimNode(Node):
 
     # --- outputs
     def _stamp(self):
+        """The time the latest tick's state describes (module docstring: Time), as a builtin_interfaces/Time."""
         if self._fast:
             nanoseconds = int(round(self._sim_time * 1e9))
-            return rclpy.time.Time(nanoseconds=nanoseconds).to_msg()
-        return self.get_clock().now().to_msg()
+        else:  # every realtime tick is one the budget granted since its origin
+            origin = self._realtime_origin()
+            nanoseconds = origin + int(round(self._budget.time_of(ticks=self._ticks) * 1e9))
+        return rclpy.time.Time(nanoseconds=nanoseconds).to_msg()
 
     def _publish_state(self, stamp) -> None:
         state = self._flight.rig.state
@@ -376,7 +483,10 @@ class SimNode(Node):
                 *((key, by_status[result]) for result, key in STATUS_COUNTERS.items()),
                 ("profiles_without_stroke", self._profiles_without_stroke),
                 ("strokes_queued", self._flight.queued), ("max_queued_strokes", self._values["max_queued_strokes"]),
-                ("sim_time", f"{self._sim_time:.3f}"),
+                ("sim_time", f"{self._sim_time:.6f}"),
+                # Realtime: wall time dropped rather than raced through, and the most ticks one callback ran.
+                ("realtime_dropped_s", f"{self._budget.dropped_time:.6f}"),
+                ("realtime_catch_up_max", self._budget.max_run),
                 ("time_mode", self._values["time_mode"]), ("servo_model", self._values["servo_model"]),
                 ("trial_from_rest", str(self._values["trial_from_rest"]).lower()),
                 # The physics timer's callback-to-callback wall periods over the last timer_window_s (in fast mode

@@ -267,7 +267,7 @@ def test_the_controller_reports_on_diagnostics_and_exits_0_on_ctrl_c(rig):
 def test_coast_is_the_closed_form_of_a_body_damped_by_both_resting_wings(rate):
     """At U = 0 with the wings at rest, (1 + 2I*) ψ̈ = -2C* ψ̇|ψ̇|: ψ̇(t) = ψ̇₀/(1 + kψ̇₀t), ψ = ln(1 + kψ̇₀t)/k
     (k = 2C*/(1 + 2I*), for ψ̇₀ > 0, and odd in ψ̇₀)."""
-    from rollflap_ros.controller_node import coast
+    from rollflap_ros.control.cycle import coast
     from rollflap_ros.model.params import ModelParams
 
     k, t = 2 * TRUE_C / (1 + 2 * TRUE_I), 2.5
@@ -280,7 +280,7 @@ def test_coast_is_the_closed_form_of_a_body_damped_by_both_resting_wings(rate):
 
 def test_goal_settings_fill_the_defaults_and_name_the_bad_field():
     from rollflap_ros.action import FlyRoll
-    from rollflap_ros.controller_node import goal_settings
+    from rollflap_ros.control.goal import goal_settings
 
     defaults = dict(tolerance=0.01, max_strokes=10, stroke_duration=0.1)
     goal = goal_settings(FlyRoll.Goal(target_roll=0.5), **defaults)

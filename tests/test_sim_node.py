@@ -1,5 +1,6 @@
-"""sim_node over real DDS: flying profiles (ideal and lagged servos), streaming, reset, fast mode, bad setpoints,
-diagnostics, namespaces. (Bad and abusive input: tests/test_sim_faults.py.)"""
+"""sim_node over real DDS: flying profiles (ideal and lagged servos), streaming, reset, fast mode, realtime stamps,
+bad setpoints, diagnostics, namespaces; and, without ROS, the realtime tick budget. (Bad and abusive input:
+tests/test_sim_faults.py.)"""
 from __future__ import annotations
 
 import math
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -18,9 +19,9 @@ from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.return_stroke import plan_return
 from rollflap_ros.model.zero_momentum import solve_peak_times
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
+from rollflap_ros.sim_node import TickBudget, TicksDue
 from support import Collector, installed_executable, spin_until
 
-pytestmark = pytest.mark.ros
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 PARAMS = ModelParams(c_star=1.0)
 
@@ -89,6 +90,7 @@ def start_sim(ros_context, start_process):
         rig.node.destroy_node()
 
 
+@pytest.mark.ros
 def test_a_profile_flown_with_ideal_servos_ends_at_the_predicted_roll_with_the_momentum_arrested(start_sim):
     rig = start_sim()
     profile = reference_profile(5, 60.0, 120.0)
@@ -103,6 +105,7 @@ def test_a_profile_flown_with_ideal_servos_ends_at_the_predicted_roll_with_the_m
     assert mirrored.flown_roll == pytest.approx(-result.flown_roll, abs=math.radians(0.05))
 
 
+@pytest.mark.ros
 def test_a_lagged_servo_model_costs_roll_and_the_cost_is_reported(start_sim):
     rig = start_sim("servo_model:=lag", "servo_time_constant:=0.01", "servo_max_speed:=30.0")
     profile = reference_profile(9, 60.0, 120.0)
@@ -113,6 +116,7 @@ def test_a_lagged_servo_model_costs_roll_and_the_cost_is_reported(start_sim):
     assert result.roll_error == pytest.approx(result.flown_roll - profile.predicted_roll)
 
 
+@pytest.mark.ros
 def test_streamed_wing_commands_drive_the_wings_and_an_asymmetric_stream_rolls_the_body(start_sim):
     rig = start_sim()
     for k in range(1, 51):  # a 0.5 s ramp of the left wing only, at 100 Hz
@@ -127,6 +131,7 @@ def test_streamed_wing_commands_drive_the_wings_and_an_asymmetric_stream_rolls_t
     assert state.roll > math.radians(0.5)  # a left down-stroke alone banks the body right (docs/model.md)
 
 
+@pytest.mark.ros
 def test_reset_returns_the_rig_to_rest(start_sim, ros_context):
     rig = start_sim()
     rig.fly(reference_profile(3, 50.0, 110.0))
@@ -146,6 +151,7 @@ def stamp_seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
+@pytest.mark.ros
 def test_fast_mode_publishes_clock_and_stamps_with_sim_time_which_use_sim_time_nodes_follow(start_sim, ros_context):
     # How much faster than the wall clock it runs is a benchmark (bench/bench_sim.py), not a test.
     rig = start_sim("time_mode:=fast")
@@ -181,6 +187,7 @@ def diagnostics_status(rig: Rig) -> DiagnosticStatus:
     return rig.diagnostics.messages[-1].status[0]
 
 
+@pytest.mark.ros
 def test_diagnostics_say_ok_at_level_ok_and_name_the_bad_setpoints_at_warn(start_sim):
     # 12.4: the message was "bad setpoints seen" at level OK too (a level is bytes: `if level` was always true).
     rig = start_sim()
@@ -195,6 +202,7 @@ def test_diagnostics_say_ok_at_level_ok_and_name_the_bad_setpoints_at_warn(start
     assert diagnostics_status(rig).message == "bad setpoints seen (1 rejected, 1 clamped)"
 
 
+@pytest.mark.ros
 def test_two_rigs_in_two_namespaces_fly_side_by_side_with_diagnostics_and_clock_global(start_sim):
     # 12.7: the topics are relative, so __ns:=/rig_a moves them; ~/reset is /rig_a/sim/reset.
     rig_a = start_sim("time_mode:=fast", remap=("__ns:=/rig_a",), topics="/rig_a")
@@ -218,6 +226,7 @@ def test_two_rigs_in_two_namespaces_fly_side_by_side_with_diagnostics_and_clock_
         assert reset.wait_for_service(timeout_sec=10.0), ns
 
 
+@pytest.mark.ros
 def test_bad_setpoints_are_rejected_or_clamped_counted_and_reported(start_sim):
     rig = start_sim("wing_max:=2.0")
     rig.stream(math.nan, 0.5)
@@ -251,6 +260,7 @@ def with_return(profile: DownstrokeProfile, *, duration: float = 0.12) -> Downst
     return profile
 
 
+@pytest.mark.ros
 def test_a_continuous_sim_keeps_the_roll_across_two_profiles_and_flies_their_returns(start_sim):
     rig = start_sim("trial_from_rest:=false")
     n = len(rig.diagnostics)
@@ -276,3 +286,139 @@ def test_a_continuous_sim_keeps_the_roll_across_two_profiles_and_flies_their_ret
         # /roll_state keeps the running total: not re-centred between the profiles.
         assert abs(math.degrees(roll_after(result) - cycles)) <= 0.05
     assert abs(math.degrees(cycles)) > 15.0  # two cycles of about -11.5 deg each
+
+
+def stamp_ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+@pytest.mark.ros
+def test_a_realtime_sim_stamps_each_state_with_the_physics_time_it_describes(start_sim):
+    # Defaults: physics 1 kHz, roll_state at 500 Hz, so a state every 2 physics ticks. The stamps are the sim's
+    # physics time on its ROS-time origin: consecutive ones step by exactly 2 ms, not by when they were published.
+    rig = start_sim()
+    tick, period, microsecond = 1_000_000, 2_000_000, 1_000  # [ns]
+    stamps: list[int] = []
+    runs = {"now": 0, "longest": 0}  # consecutive gaps of exactly one period: the current run, the longest
+
+    def on_state(msg: RollState) -> None:
+        stamps.append(stamp_ns(msg.header.stamp))
+        if len(stamps) > 1:
+            runs["now"] = runs["now"] + 1 if abs(stamps[-1] - stamps[-2] - period) <= microsecond else 0
+            runs["longest"] = max(runs["longest"], runs["now"])
+
+    # Deep, so that a busy test process loses none; best effort, as the sim offers.
+    rig.node.create_subscription(RollState, "/roll_state", on_state,
+                                 QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                                            reliability=ReliabilityPolicy.BEST_EFFORT))
+    n = len(rig.diagnostics)
+    assert rig.wait(lambda: runs["longest"] >= 199 and len(rig.diagnostics) >= n + 3, 30.0), \
+        (runs, rig.process.output())
+    # 200 messages in a row spaced by exactly the publish period (199 gaps), and every gap
+    # seen (a lost message, a dropped stall) is a whole number of publish periods or physics ticks, never a fraction.
+    gaps = np.diff(np.array(stamps, dtype=np.int64))
+    assert np.all(gaps >= period - microsecond), gaps.min()
+    assert np.all(np.abs(gaps - np.round(gaps / tick) * tick) <= microsecond), gaps[:20]
+
+    # /diagnostics is stamped with the latest tick's time: stamp - sim_time - realtime_dropped_s is the origin, the
+    # same in every report (a stamp span is the physics time it covers), and it is ROS (wall) time, not 0.
+    def values(msg: DiagnosticArray) -> dict[str, str]:
+        return {kv.key: kv.value for kv in msg.status[0].values}
+
+    reports = rig.diagnostics.messages[n:]
+    origins = [stamp_ns(m.header.stamp) - round(float(values(m)["sim_time"]) * 1e9)
+               - round(float(values(m)["realtime_dropped_s"]) * 1e9) for m in reports]
+    assert max(origins) - min(origins) <= microsecond, origins
+    sim_times = [float(values(m)["sim_time"]) for m in reports]
+    assert sim_times[-1] - sim_times[0] > 1.0  # three reports at 1 Hz: the span checked is a real one
+    now = rig.node.get_clock().now().nanoseconds
+    assert 0 < now - origins[0] < 120 * 10**9
+    assert values(reports[-1])["time_mode"] == "realtime" and int(values(reports[-1])["realtime_catch_up_max"]) >= 1
+    # Every roll_state lies on the same physics grid: origin + a whole number of ticks.
+    offsets = np.array(stamps, dtype=np.int64) - origins[0]
+    assert np.all(np.abs(offsets - np.round(offsets / tick) * tick) <= microsecond)
+
+
+# --- the realtime tick budget (no ROS): monotonic times fed in, the ticks due and the time each describes checked
+DT = 1e-3
+
+
+def test_the_budget_grants_the_ticks_the_clock_says_are_due_and_makes_up_missed_periods():
+    budget = TickBudget(dt=DT, max_catch_up=50)
+    origin = 1000.0
+    assert budget.due(now=origin) == TicksDue(run=0, dropped=0)  # the first call anchors: tick 0 is the origin
+    granted = 0
+    # Irregular callbacks, gaps up to 40 ticks (missed periods): after each, the ticks granted in all are the
+    # ticks whose time lies within half a tick of the clock, round(elapsed / dt), and nothing is dropped.
+    for elapsed in (0.001, 0.0019, 0.0031, 0.0034, 0.0104, 0.0504, 0.051, 0.0912, 0.0913, 0.1):
+        due = budget.due(now=origin + elapsed)
+        granted += due.run
+        assert due.dropped == 0
+        assert granted == round(elapsed / DT), elapsed
+        assert budget.time_of(ticks=granted) == pytest.approx(round(elapsed / DT) * DT, abs=1e-12)
+    assert budget.max_run == 40  # 0.0104 -> 0.0504: ticks 11..50
+    assert budget.dropped_ticks == 0 and budget.dropped_time == 0.0
+
+
+def test_timer_jitter_below_half_a_period_grants_exactly_one_tick_per_callback():
+    budget = TickBudget(dt=DT)
+    budget.anchor(now=0.0)
+    rng = np.random.default_rng(7)
+    runs = [budget.due(now=k * DT + float(rng.uniform(-0.45, 0.45)) * DT).run for k in range(1, 2001)]
+    assert runs == [1] * 2000
+
+
+def test_a_stall_beyond_the_cap_runs_the_cap_drops_the_rest_and_re_anchors_the_origin():
+    budget = TickBudget(dt=DT, max_catch_up=50)
+    budget.anchor(now=5.0)
+    assert budget.due(now=5.010).run == 10
+    # A 0.5 s stall: 500 ticks due, 50 run (the latest ones), 450 dropped.
+    assert budget.due(now=5.510) == TicksDue(run=50, dropped=450)
+    assert (budget.dropped_ticks, budget.max_run) == (450, 50)
+    assert budget.dropped_time == pytest.approx(0.450, abs=1e-12)
+    # The state after the 60 ticks run describes the stall's end (0.510 s after the origin): the stamps jumped by
+    # the dropped time, and the budget is caught up, not racing: the next millisecond grants one tick.
+    assert budget.time_of(ticks=60) == pytest.approx(0.510, abs=1e-12)
+    assert budget.due(now=5.5110) == TicksDue(run=1, dropped=0)
+    assert budget.time_of(ticks=61) == pytest.approx(0.511, abs=1e-12)
+    # A backlog of exactly the cap is made up in full; one tick more drops that one.
+    assert budget.due(now=5.5610) == TicksDue(run=50, dropped=0)
+    assert budget.due(now=5.6121) == TicksDue(run=50, dropped=1)
+    assert budget.time_of(ticks=61 + 100) == pytest.approx(0.612, abs=1e-12)  # the tick nearest 0.6121 s
+    assert budget.dropped_ticks == 451
+
+
+def test_a_clock_that_goes_back_grants_nothing_and_time_is_not_granted_twice():
+    budget = TickBudget(dt=DT)
+    budget.anchor(now=2.0)
+    assert budget.due(now=2.005).run == 5
+    assert budget.due(now=1.0) == TicksDue(run=0, dropped=0)
+    assert budget.due(now=2.005).run == 0
+    assert budget.due(now=2.006).run == 1
+
+
+def test_a_second_anchor_changes_nothing():
+    budget = TickBudget(dt=DT)
+    budget.anchor(now=1.0)
+    budget.anchor(now=3.0)
+    assert budget.anchored and budget.due(now=1.003).run == 3
+
+
+@pytest.mark.parametrize("kwargs, name", [
+    ({"dt": 0.0}, "dt"), ({"dt": -1e-3}, "dt"), ({"dt": math.nan}, "dt"), ({"dt": math.inf}, "dt"),
+    ({"dt": DT, "max_catch_up": 0}, "max_catch_up"), ({"dt": DT, "max_catch_up": 2.5}, "max_catch_up"),
+    ({"dt": DT, "max_catch_up": True}, "max_catch_up")])
+def test_a_budget_refuses_a_bad_step_or_cap(kwargs, name):
+    with pytest.raises(ValueError, match=f"^{name} must be"):
+        TickBudget(**kwargs)
+
+
+@pytest.mark.parametrize("now", [math.nan, math.inf, -math.inf])
+def test_a_budget_refuses_a_non_finite_clock(now):
+    budget = TickBudget(dt=DT)
+    with pytest.raises(ValueError, match="^now must be a finite number"):
+        budget.due(now=now)
+    budget.anchor(now=0.0)
+    with pytest.raises(ValueError, match="^now must be a finite number"):
+        budget.due(now=now)
+    assert budget.due(now=0.002).run == 2

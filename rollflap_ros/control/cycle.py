@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
 from scipy.optimize import brentq
 
 from rollflap_ros.domain.stroke import ReturnStroke, Stroke
@@ -149,3 +150,39 @@ def _infeasible(reason: str) -> CyclePlan:
 def return_stroke(plan: CyclePlan) -> ReturnStroke:
     """The :class:`ReturnStroke` of a feasible cycle (what the rig flies after its down-stroke)."""
     return ReturnStroke(**plan.return_plan.stroke_args())
+
+
+class _Rest:
+    """Both wings held at the stroke-start pose for ``duration`` [s]: a stroke for return_stroke.predict."""
+
+    kinks: tuple[float, ...] = ()
+
+    def __init__(self, duration: float) -> None:
+        self.duration = duration
+
+    def wings(self, *, t):
+        zero = np.zeros_like(np.asarray(t, dtype=float))
+        return zero, zero, zero, zero
+
+
+def coast(*, params: ModelParams, stroke_duration: float, roll_rate: float, duration: float) -> tuple[float, float]:
+    """What the body does with the wings at rest at the stroke-start pose for ``duration`` [s], in the model.
+
+    Parameters
+    ----------
+    params : ModelParams
+        C*, I*, U, U referring to ``stroke_duration`` [s].
+    roll_rate : float
+        ψ̇ [rad/s] at the start.
+    duration : float
+        How long it coasts [s], >= 0.
+
+    Returns
+    -------
+    roll, roll_rate : float
+        The roll it adds [rad] and its rate at the end [rad/s] (both wings damp it: at U = 0, ψ̇(t) = ψ̇₀/(1 + kψ̇₀t)
+        with k = 2C*/(1 + 2I*) for ψ̇₀ > 0).
+    """
+    if duration <= 0.0 or roll_rate == 0.0:
+        return 0.0, float(roll_rate)
+    return predict(params=params, stroke_duration=stroke_duration, stroke=_Rest(duration), initial_roll_rate=roll_rate)

@@ -11,7 +11,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from rollflap_ros.model import checks
-from rollflap_ros.model.kinematics import MAX_SWEEP, STROKE_DURATION_RANGE, validate_profile, wing_motion
+from rollflap_ros.model.kinematics import (MAX_SWEEP, STROKE_DURATION_RANGE, return_kinks, return_motion,
+                                          validate_profile, wing_motion)
+
+
+def _check_family_and_sweeps(stroke: "Stroke | ReturnStroke") -> None:
+    """Raise ValueError unless the stroke's profile is a known family and both sweeps are in [0, MAX_SWEEP] rad."""
+    validate_profile(stroke.profile)
+    for name in ("sweep_right", "sweep_left"):
+        checks.within(name, getattr(stroke, name), 0.0, MAX_SWEEP, unit="rad")
 
 
 @dataclass(frozen=True)
@@ -43,9 +51,7 @@ class Stroke:
     duration: float
 
     def __post_init__(self) -> None:
-        validate_profile(self.profile)
-        for name in ("sweep_right", "sweep_left"):
-            checks.within(name, getattr(self, name), 0.0, MAX_SWEEP, unit="rad")
+        _check_family_and_sweeps(self)
         for name in ("peak_right", "peak_left"):
             checks.fraction(name, getattr(self, name))
         checks.within("stroke duration", self.duration, *STROKE_DURATION_RANGE, unit="s")
@@ -79,16 +85,12 @@ class Stroke:
         return angle[0], angle[1], rate[0] / self.duration, rate[1] / self.duration
 
 
-# Peak-speed time of each wing on its way back, as a fraction of its own return duration: a symmetric stroke.
-RETURN_PEAK = 0.5
-
-
 @dataclass(frozen=True)
 class ReturnStroke:
     """Both wings back from a down-stroke's end pose to the stroke-start pose, each over its own duration.
 
     Wing i moves from its sweep Δφ_i back to 0 over ``duration_i`` seconds with the kinematics family's shape and its
-    peak speed at ``RETURN_PEAK`` of that duration; both start at t = 0 and the shorter one then rests at 0. Which
+    peak speed at ``kinematics.RETURN_PEAK`` (half) of that duration; both start at t = 0 and the shorter one then rests at 0. Which
     durations leave the body at rest is the model's business (:mod:`rollflap_ros.model.return_stroke`).
 
     Attributes
@@ -113,9 +115,7 @@ class ReturnStroke:
     duration_left: float
 
     def __post_init__(self) -> None:
-        validate_profile(self.profile)
-        for name in ("sweep_right", "sweep_left"):
-            checks.within(name, getattr(self, name), 0.0, MAX_SWEEP, unit="rad")
+        _check_family_and_sweeps(self)
         for name in ("duration_right", "duration_left"):
             checks.within(f"return {name}", getattr(self, name), *STROKE_DURATION_RANGE, unit="s")
         object.__setattr__(self, "_sweeps", np.array([self.sweep_right, self.sweep_left]))
@@ -129,9 +129,7 @@ class ReturnStroke:
     @property
     def kinks(self) -> tuple[float, ...]:
         """Times [s] inside the return where a wing's acceleration jumps (peak speed, the shorter wing's stop)."""
-        times = {RETURN_PEAK * d for d in (self.duration_right, self.duration_left)}
-        times.add(min(self.duration_right, self.duration_left))
-        return tuple(sorted(t for t in times if 0.0 < t < self.duration))
+        return return_kinks(duration_right=self.duration_right, duration_left=self.duration_left)
 
     def wings(self, *, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Both wings' joint angles [rad] and rates [rad/s] at times ``t`` [s] from the return's start.
@@ -141,10 +139,6 @@ class ReturnStroke:
         """
         t = np.asarray(t, dtype=float)
         shape = (2,) + (1,) * t.ndim
-        durations = self._durations.reshape(shape)
-        tau = np.clip(t / durations, 0.0, 1.0)
-        angle, rate, _ = wing_motion(profile=self.profile, sweep=self._sweeps.reshape(shape),
-                                     peak=np.full(shape, RETURN_PEAK), tau=tau)
-        back = self._sweeps.reshape(shape) - angle
-        speed = -rate / durations
-        return back[0], back[1], speed[0], speed[1]
+        angle, rate = return_motion(profile=self.profile, sweep=self._sweeps.reshape(shape),
+                                    duration=self._durations.reshape(shape), t=t)
+        return angle[0], angle[1], rate[0], rate[1]

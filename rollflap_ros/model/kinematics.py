@@ -156,3 +156,45 @@ def wing_motion(
     # The falling branch of p = 1 is the single point τ = 1, where the wing has stopped.
     rate = np.where((peak == 1.0) & (tau == 1.0), 0.0, rate)
     return angle, rate, accel
+
+
+# Peak-speed time of a wing's return stroke, as a fraction of its own return duration: a symmetric stroke.
+RETURN_PEAK = 0.5
+
+
+def return_motion(*, profile: str, sweep: ArrayLike, duration: ArrayLike, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """Joint angle and rate of one wing's return stroke, from its sweep back to the stroke-start pose.
+
+    The down-stroke's shape flown backwards with its peak speed at :data:`RETURN_PEAK` of ``duration``; broadcasts
+    over all arguments.
+
+    Parameters
+    ----------
+    profile : str
+        One of :data:`PROFILES`.
+    sweep : array_like
+        Sweep Δφ in rad, >= 0: where the wing starts back from.
+    duration : array_like
+        The wing's return duration in s, > 0.
+    t : array_like
+        Times in s from the return's start; held at the ends outside [0, duration].
+
+    Returns
+    -------
+    angle, rate : numpy.ndarray
+        Joint angle from the stroke-start pose in rad (Δφ at t = 0, 0 from ``duration`` on) and its rate in rad/s
+        (negative on the way back).
+    """
+    sweep = np.asarray(sweep, dtype=float)
+    duration = np.asarray(duration, dtype=float)
+    tau = np.clip(np.asarray(t, dtype=float) / duration, 0.0, 1.0)
+    angle, rate, _ = wing_motion(profile=profile, sweep=sweep, peak=RETURN_PEAK, tau=tau)
+    return sweep - angle, -rate / duration
+
+
+def return_kinks(*, duration_right: float, duration_left: float) -> tuple[float, ...]:
+    """Times [s] inside a return stroke where a wing's acceleration jumps: each wing's peak speed and the shorter
+    wing's stop; sorted. A fixed-step integrator steps onto them to keep its order."""
+    durations = (float(duration_right), float(duration_left))
+    times = {RETURN_PEAK * d for d in durations} | {min(durations)}
+    return tuple(sorted(t for t in times if 0.0 < t < max(durations)))

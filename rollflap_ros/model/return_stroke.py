@@ -34,7 +34,7 @@ from scipy.optimize import brentq
 from . import checks
 from .aero import wing_torque_scalar
 from .dynamics import rk4_momentum_step
-from .kinematics import MAX_SWEEP, STROKE_DURATION_RANGE, validate_profile, wing_motion
+from .kinematics import MAX_SWEEP, STROKE_DURATION_RANGE, return_kinks, return_motion, validate_profile
 from .params import ModelParams
 
 # Fixed RK4 steps of predict(): at least this many over a stroke, and more for stiff ones (see _n_steps).
@@ -44,8 +44,6 @@ MIN_STEPS = 160
 STEPS_PER_STIFFNESS = 60
 # Samples of the free variable x over (−1, 1) that bracket the zero-momentum root.
 N_SCAN = 17
-# Peak-speed time of each wing's return as a fraction of its own duration (domain.stroke.RETURN_PEAK is this one).
-RETURN_PEAK = 0.5
 
 
 class _Flown(Protocol):
@@ -96,8 +94,8 @@ class ReturnPlan:
 
 @dataclass(frozen=True)
 class _Return:
-    """A return stroke, as :class:`rollflap_ros.domain.stroke.ReturnStroke` flies it (model/ may not import
-    domain/; tests check that the two agree)."""
+    """A return stroke in the model's terms (model/ may not import domain/): the same kinematics,
+    :func:`.kinematics.return_motion`, as :class:`rollflap_ros.domain.stroke.ReturnStroke`, which the rigs fly."""
 
     profile: str
     sweeps: tuple[float, float]
@@ -109,17 +107,12 @@ class _Return:
 
     @property
     def kinks(self) -> tuple[float, ...]:
-        times = {RETURN_PEAK * d for d in self.durations} | {min(self.durations)}
-        return tuple(sorted(t for t in times if 0.0 < t < self.duration))
+        return return_kinks(duration_right=self.durations[0], duration_left=self.durations[1])
 
     def wings(self, *, t):
-        t = np.asarray(t, dtype=float)
-        out = []
-        for sweep, duration in zip(self.sweeps, self.durations):
-            angle, rate, _ = wing_motion(profile=self.profile, sweep=sweep, peak=RETURN_PEAK,
-                                         tau=np.clip(t / duration, 0.0, 1.0))
-            out.append((sweep - angle, -rate / duration))
-        return out[0][0], out[1][0], out[0][1], out[1][1]
+        (q_r, r_r), (q_l, r_l) = (return_motion(profile=self.profile, sweep=sweep, duration=duration, t=t)
+                                  for sweep, duration in zip(self.sweeps, self.durations))
+        return q_r, q_l, r_r, r_l
 
 
 def _n_steps(params: ModelParams, stroke: _Flown) -> int:
