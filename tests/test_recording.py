@@ -389,16 +389,24 @@ def test_a_flown_command_and_the_nodes_parameters_are_recorded_and_sigterm_leave
     assert spin_until(node, lambda: commands.get_subscription_count() >= 2 and len(states) > 0  # planner + recorder
                       and node.count_publishers("/stroke_result") >= 1, timeout=30.0, executor=executor)
     spin_until(node, lambda: False, timeout=0.5, executor=executor)  # the planner's profile writer matches the sim
-    command = RollCommand(id=4242, roll_angle=math.radians(25.0), stroke_duration=0.0)
-    command.header.stamp = node.get_clock().now().to_msg()
-    commands.publish(command)
-    assert spin_until(node, lambda: any(r.command_id == 4242 for r in results.messages), timeout=20.0,
-                      executor=executor), recorder.output()
+    # The planner's profile writer must have matched the sim's reader, which this test cannot see: on a loaded machine
+    # a first profile can go out before it has and is never flown. Each command is answered and recorded either way;
+    # the first one flown (within 8 s) is the one checked below.
+    flown_id = None
+    for command_id in (4242, 4243, 4244):
+        command = RollCommand(id=command_id, roll_angle=math.radians(25.0), stroke_duration=0.0)
+        command.header.stamp = node.get_clock().now().to_msg()
+        commands.publish(command)
+        if spin_until(node, lambda: any(r.command_id == command_id for r in results.messages), timeout=8.0,
+                      executor=executor):
+            flown_id = command_id
+            break
+    assert flown_id is not None, recorder.output()
     spin_until(node, lambda: False, timeout=0.5, executor=executor)
     output = finish(recorder, signal.SIGTERM)
     node.destroy_node()
-    (answer,) = [m for m in profiles.messages if m.command_id == 4242]
-    (flown,) = [m for m in results.messages if m.command_id == 4242]
+    (answer,) = [m for m in profiles.messages if m.command_id == flown_id]
+    (flown,) = [m for m in results.messages if m.command_id == flown_id]
 
     _, summary, metadata = layout(out)
     assert metadata[RECORDING_METADATA]["stop_reason"] == "SIGTERM"
@@ -412,12 +420,12 @@ def test_a_flown_command_and_the_nodes_parameters_are_recorded_and_sigterm_leave
     by_topic: dict[str, list] = {}
     for item in ros2_reader(out):
         by_topic.setdefault(item.channel.topic, []).append(item)
-    (recorded_command,) = [m.ros_msg for m in by_topic["/roll_command"] if m.ros_msg.id == 4242]
+    (recorded_command,) = [m.ros_msg for m in by_topic["/roll_command"] if m.ros_msg.id == flown_id]
     assert_same(command, recorded_command)
-    (profile,) = [m.ros_msg for m in by_topic["/downstroke_profile"] if m.ros_msg.command_id == 4242]
+    (profile,) = [m.ros_msg for m in by_topic["/downstroke_profile"] if m.ros_msg.command_id == flown_id]
     assert_same(answer, profile)
     assert profile.feasible and len(profile.trajectory.points) > 10
-    (result,) = [m.ros_msg for m in by_topic["/stroke_result"] if m.ros_msg.command_id == 4242]
+    (result,) = [m.ros_msg for m in by_topic["/stroke_result"] if m.ros_msg.command_id == flown_id]
     assert_same(flown, result)
     for topic in ("/roll_state", "/joint_states"):
         sequences = [m.sequence_count for m in by_topic[topic]]
