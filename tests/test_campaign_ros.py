@@ -69,7 +69,13 @@ def test_mismatched_model_identified_from_a_campaign_and_the_residual_rate_drops
     out = tmp_path / "before"
     plan = {"roll_deg": ROLLS, "strokes": STROKES, "repeats": 2, "stroke_duration": 0.1, "rest": 0.2}
     before = campaign(plan, out, tmp_path, capsys)
-    assert before["n_trials"] == before["n_flown"] == 20 and before["complete"] and before["recording_missed"] == {}
+    assert before["n_trials"] == before["n_flown"] == 20 and before["complete"]
+    # /roll_state and /joint_states are best-effort sensor streams, and a fast sim publishes them faster than real
+    # time: the in-process recorder of a busy test process can miss some (a CI run on a loaded machine missed 111 of
+    # about 12,000 states; tests/test_recording.py requires none missed at real time). What was missed is reported,
+    # and must stay a small part: the fit below needs most strokes, not every sample.
+    missed = sum(before["recording_missed"].values())
+    assert missed <= 0.02 * before["recorded_messages"], before["recording_missed"]
     assert before["prediction_model"]["c_star"] == 1.0 and before["prediction_model"]["source"].startswith("planner")
     trials = before["trials"]
     assert len({t["command_id"] for t in trials}) == 20
