@@ -20,8 +20,9 @@ How a goal ends (FlyRoll result ``reason``):
   return, so the wings are back at the stroke-start pose), or at once when none is.
 - "preempted by a newer goal" (aborted): a newer goal ends the running one the same way, then runs.
 - a malformed goal is accepted and aborted at once with the reason, so that the client sees why: a target that is
-  not finite, a tolerance that is negative or not finite, a stroke_duration (0 = this node's ``stroke_duration``)
-  outside STROKE_DURATION_RANGE.
+  not finite; a tolerance, max_strokes or stroke_duration that is neither 0 (this node's parameter of that name)
+  nor within the range of that parameter (``control.goal.TOLERANCE_RANGE``, ``MAX_STROKES_RANGE``,
+  ``model.kinematics.STROKE_DURATION_RANGE``). A finite target of any size is well-formed (it flies max_strokes).
 - anything else that stops it (aborted): no ``roll_state`` within ``roll_state_timeout``, no planner or no answer
   within ``planner_timeout``, a cycle the model cannot plan, no StrokeResult within ``result_timeout``, a stroke whose
   status is not "flown" (its status and reason), the node shutting down.
@@ -30,14 +31,11 @@ Command ids: the controller's profiles carry ids ``COMMAND_ID_BASE + n`` (n coun
 2**30), clear of the small ids people and scripts use on ``roll_command``; a StrokeResult is matched by its id. Two
 controllers on one rig would share the range: run one per namespace.
 
-Timing. At U = 0 a body's rate decays only as 1/t, so the body coasts on while a cycle is fitted and planned
-(seconds). Each cycle is therefore planned for the state the controller's model predicts
-(:func:`rollflap_ros.control.cycle.coast`) at a start
-``lead`` seconds of rig time (roll_state stamps) after its measurement, and its profile is published when roll_state
-reaches that time, less the delay from publication to the stroke's start that the last cycle measured (the wings
-leaving the start pose). The lead is 1.5 times the last planning time (2 s at first); a plan that misses its start
-is planned again, at most 3 times. The samples of each cycle, from just before its wings move to just after its
-result, are what the estimator is given; the fit runs before the next measurement.
+Timing (:mod:`rollflap_ros.control.timing`). The body coasts on while a cycle is fitted and planned (seconds), so
+each cycle is planned for the state the controller's model predicts a lead of rig time (roll_state stamps) after its
+measurement, and published when roll_state reaches that time less the rig's measured start delay; a plan that misses
+its start is planned again, at most 3 times. The samples of each cycle, from just before its wings move to just after
+its result, are what the estimator is given; the fit runs before the next measurement.
 
 Relative goals are measured from the roll of the latest ``roll_state`` when the goal is accepted. The controller's
 estimates persist across goals and are reset to ``c_star``/``i_star``/``u_star`` when one of those (or
@@ -72,7 +70,8 @@ from rclpy.validate_node_name import validate_node_name
 from rollflap_ros.action import FlyRoll
 from rollflap_ros.control.adaptation import OnlineIdentification
 from rollflap_ros.control.cycle import coast, plan_cycle
-from rollflap_ros.control.goal import GoalSettings, goal_settings
+from rollflap_ros.control.goal import MAX_STROKES_RANGE, TOLERANCE_RANGE, GoalSettings, goal_settings, reached
+from rollflap_ros.control.timing import CYCLE_MARGIN, CycleTiming, slope_rate
 from rollflap_ros.domain.outcome import FLOWN
 from rollflap_ros.messages import ANSWER_QOS, PLAN_SERVICE_QOS, RELIABLE_QOS, cycle_profile, plan_from_profile
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
@@ -87,11 +86,11 @@ from rollflap_ros.srv import PlanRoll
 ESTIMATE_PARAMS = frozenset(("c_star", "i_star", "u_star", "stroke_duration"))
 CONTROLLER_PARAMS = tuple(spec for spec in MODEL_PARAMS if spec.name in ESTIMATE_PARAMS) + (
     ParamSpec("tolerance", math.radians(0.5), "a goal's tolerance on abs(target - roll) when it gives 0", "rad",
-              1e-6, math.pi),
+              *TOLERANCE_RANGE),
     ParamSpec("rate_tolerance", 0.005, "a goal is reached only with abs(roll rate) at most this", "rad/s", 1e-6, 10.0),
     ParamSpec("hold_time", 1.0, "a goal is reached only if the model has the coasting body still within the "
               "tolerance this long later", "s", 0.0, 60.0),
-    ParamSpec("max_strokes", 10, "a goal's most strokes when it gives 0", "", 1, 10000),
+    ParamSpec("max_strokes", 10, "a goal's most strokes when it gives 0", "", *MAX_STROKES_RANGE),
     ParamSpec("return_duration", 0.3, "the longer wing's return stroke duration", "s", *STROKE_DURATION_RANGE),
     ParamSpec("result_timeout", 10.0, "longest wait for a stroke's StrokeResult after its profile", "s", 0.1, 600.0),
     ParamSpec("roll_state_timeout", 2.0, "longest wait for a fresh roll_state", "s", 0.01, 600.0),
@@ -106,9 +105,6 @@ DIAGNOSTICS_NAME = "rollflap_ros: controller"
 DIAGNOSTICS_PERIOD = 1.0  # s
 # Ids of the controller's profiles: from 2**30 on, far above the ids people and scripts give RollCommands.
 COMMAND_ID_BASE = 0x40000000
-# Rig time [s] of roll_state kept before a cycle's wings move and after its result: the rest around the cycle that
-# the identification sees.
-CYCLE_MARGIN = 0.05
 # Depth of the roll_state reader's queue [messages]: 2 s of a 500 Hz stream, as the recorder keeps (sensor-data QoS
 # keeps 5: a reader busy for 10 ms would lose states, and the identification needs every one).
 STATE_QUEUE = 1000
@@ -120,15 +116,8 @@ RATE_WINDOW = 0.02
 RETRY_PAUSE = 0.05
 # Poll period of the goal thread's waits [s]: how soon it notices a cancel, a newer goal or the node's exit.
 POLL = 0.02
-# The lead of a cycle's start over its measurement [s of rig time]: at first, at least, at most; and the margin
-# over the last planning time it keeps.
-FIRST_LEAD, MIN_LEAD, MAX_LEAD, LEAD_MARGIN = 2.0, 0.2, 10.0, 1.5
 # Plans of one cycle that may miss their start time before the last one flies late.
 PLAN_ATTEMPTS = 3
-# A wing this far from the stroke-start pose [rad] has started its stroke (how the rig's start delay is measured).
-WING_MOVED = 1e-3
-# Largest start delay [s] believed (a rig that waits longer is waiting for something else).
-MAX_START_DELAY = 1.0
 # Changes of the estimates smaller than these (relative for C* and U, absolute for I*) are not loaded into the
 # planner: a reload rebuilds its tables (seconds), and the cycle is predicted with the controller's estimates anyway.
 RELOAD_RELATIVE, RELOAD_I_STAR = 2e-3, 2e-3
@@ -220,8 +209,7 @@ class ControllerNode(Node):
         self._stopping = threading.Event()   # SIGINT/SIGTERM: no new stroke
         self._destroyed = threading.Event()  # the node is going: no more waiting
         self._loaded: dict[str, float] = {}  # what the planner was last told (adapt)
-        self._lead = FIRST_LEAD       # rig time from a cycle's measurement to its start [s]
-        self._start_delay = 0.0       # rig time from publishing a profile to its stroke's start [s], as measured
+        self._timing = CycleTiming()  # the lead and the rig's start delay, learnt cycle by cycle
         self._estimator = self._new_estimator(self._values)
         self._counts = dict.fromkeys(("goals_accepted", "goals_succeeded", "goals_aborted", "goals_canceled",
                                       "goals_preempted", "goals_malformed", "strokes_flown", "planner_updates",
@@ -365,17 +353,12 @@ class ControllerNode(Node):
             goal_handle.publish_feedback(feedback)
 
     def _holds(self, *, error: float, roll_rate: float, goal: GoalSettings, values: dict) -> bool:
-        """Whether the goal is reached: within its tolerance, the rate within ``rate_tolerance``, and, as the body
-        coasts on (it never quite stops at U = 0), still within the tolerance ``hold_time`` later in the model."""
-        if not (abs(error) <= goal.tolerance and abs(roll_rate) <= values["rate_tolerance"]):
-            return False
         with self._cond:
             estimates = self._estimator.estimates
         params = estimates.with_stroke_duration(duration=goal.stroke_duration,
                                                 reference_duration=values["stroke_duration"])
-        drift, _ = coast(params=params, stroke_duration=goal.stroke_duration, roll_rate=roll_rate,
-                         duration=values["hold_time"])
-        return abs(error - drift) <= goal.tolerance
+        return reached(goal=goal, error=error, roll_rate=roll_rate, rate_tolerance=values["rate_tolerance"],
+                       hold_time=values["hold_time"], params=params)
 
     def _now(self, values: dict) -> _Sample:
         """A roll_state that arrived after this call: the body as it is now. A rig that measures no rate (NaN) gets
@@ -387,12 +370,11 @@ class ControllerNode(Node):
         if math.isfinite(sample.roll_rate):
             return sample
         with self._cond:
-            recent = [(s.t, s.roll) for s in self._samples
-                      if sample.t - RATE_WINDOW <= s.t <= sample.t and math.isfinite(s.roll)]
-        times = np.array([t for t, _ in recent]) - sample.t
-        if len(recent) < 3 or np.ptp(times) <= 0.0:
+            recent = np.array([(s.t, s.roll) for s in self._samples if s.t >= sample.t - RATE_WINDOW]).reshape(-1, 2)
+        rate = slope_rate(t=recent[:, 0], roll=recent[:, 1], at=sample.t, window=RATE_WINDOW)
+        if rate is None:
             raise _GoalEnded("roll_state carries no finite roll_rate and too few recent states to estimate one")
-        return replace(sample, roll_rate=float(np.polyfit(times, [r for _, r in recent], 1)[0]))
+        return replace(sample, roll_rate=rate)
 
     def _cycle(self, *, target: float, goal: GoalSettings, values: dict,
                stop: Callable[[], str]) -> tuple[_Sample, float]:
@@ -401,9 +383,7 @@ class ControllerNode(Node):
         stroke is in the air yet.
 
         The body coasts while the cycle is planned (at U = 0 a rate decays only as 1/t), so the cycle is planned for
-        the state the model predicts at a start time ``self._lead`` s of rig time after the measurement, and its
-        profile is published when roll_state reaches that time less the rig's measured start delay. A plan that
-        misses its start time is planned again with the lead its planning time calls for.
+        the state the model predicts at a start :class:`~rollflap_ros.control.timing.CycleTiming` gives.
         """
         with self._cond:
             estimator = self._estimator
@@ -430,7 +410,7 @@ class ControllerNode(Node):
                 raise _GoalEnded(stop())
             started = time.monotonic()
             sample = self._now(values)
-            lead = self._lead
+            lead = self._timing.lead
             coasted, start_rate = coast(params=params, stroke_duration=goal.stroke_duration,
                                         roll_rate=sample.roll_rate, duration=lead)
             error = target - (sample.roll + coasted)
@@ -441,11 +421,10 @@ class ControllerNode(Node):
                 raise _GoalEnded(f"the cycle could not be planned: {problem}") from None
             if not cycle.feasible:
                 raise _GoalEnded(cycle.reason)
-            publish_at = sample.t + lead - self._start_delay  # rig time
+            publish_at = self._timing.publish_time(measured_at=sample.t, lead=lead)
             with self._cond:
                 took = self._samples[-1].t - sample.t  # the planning, in rig time
-            self._lead = min(MAX_LEAD, max(MIN_LEAD, LEAD_MARGIN * took + self._start_delay))
-            if took <= lead - self._start_delay:
+            if self._timing.planned(took=took, lead=lead):
                 break
             self.get_logger().debug(f"cycle {command_id}: planned in {took:.3f} s of rig time, past its start "
                                     f"{lead:.3f} s after the measurement; planned again (attempt {attempt + 2})")
@@ -478,11 +457,10 @@ class ControllerNode(Node):
                                   timeout=values["roll_state_timeout"])
         flown = time.monotonic()
         with self._cond:
-            flight = [s for s in self._samples if published <= s.t <= fresh.t]
-        moving = [s.t for s in flight if max(abs(s.wing_right), abs(s.wing_left)) > WING_MOVED]
-        if moving:  # from the publication to the stroke's start [s of rig time]: the rig's delay and our lag
-            self._start_delay = min(MAX_START_DELAY, max(0.0, moving[0] - published))
-        begin = moving[0] - CYCLE_MARGIN if moving else published
+            flight = np.array([(s.t, s.wing_right, s.wing_left) for s in self._samples
+                               if published <= s.t <= fresh.t]).reshape(-1, 3)
+        begin = self._timing.flown(published=published, t=flight[:, 0], wing_right=flight[:, 1],
+                                   wing_left=flight[:, 2])
         with self._cond:
             window = [s for s in self._samples if begin <= s.t <= fresh.t]
         if len(window) >= 2:
@@ -502,7 +480,7 @@ class ControllerNode(Node):
             f"{result.final_roll_rate:+.4f}), return {profile.predicted_return_roll:+.4f} rad (flown "
             f"{result.return_roll:+.4f}, end rate {result.return_roll_rate:+.4f}); cycle {cycle.predicted_roll:+.4f}"
             f" rad; after: roll {fresh.roll:+.4f} at {fresh.roll_rate:+.4f} rad/s; start delay "
-            f"{self._start_delay:.4f} s")
+            f"{self._timing.start_delay:.4f} s")
         self.get_logger().debug(
             f"cycle {command_id}: planned in {planned - started:.3f} s ({len(answers)} planner calls), flown in "
             f"{flown - planned:.3f} s, {len(window)} samples, {time.monotonic() - flown:.3f} s for the fit: "

@@ -4,7 +4,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from rollflap_ros.control.cycle import coast
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
+from rollflap_ros.model.params import ModelParams
+
+# What a goal (and the node's defaults for a goal that gives 0) may ask for: tolerance [rad], most strokes.
+TOLERANCE_RANGE = (1e-6, math.pi)
+MAX_STROKES_RANGE = (1, 10_000)
 
 
 @dataclass(frozen=True)
@@ -31,12 +37,29 @@ def goal_settings(goal, *, tolerance: float, max_strokes: int, stroke_duration: 
     if not math.isfinite(target):
         raise ValueError(f"target_roll must be a finite number of rad, got {target!r}")
     given = float(goal.tolerance)
-    if not (math.isfinite(given) and given >= 0.0):
-        raise ValueError(f"tolerance must be finite and >= 0 rad (0: the node's {tolerance:g} rad), got {given!r}")
+    low, high = TOLERANCE_RANGE
+    if given != 0.0 and not (low <= given <= high):
+        raise ValueError(f"tolerance must be 0 (the node's {tolerance:g} rad) or within [{low:g}, {high:g}] rad, "
+                         f"got {given!r}")
+    strokes = int(goal.max_strokes)
+    low, high = MAX_STROKES_RANGE
+    if strokes != 0 and not (low <= strokes <= high):
+        raise ValueError(f"max_strokes must be 0 (the node's {max_strokes}) or within [{low}, {high}], got {strokes}")
     duration = float(goal.stroke_duration)
     low, high = STROKE_DURATION_RANGE
     if duration != 0.0 and not (low <= duration <= high):
         raise ValueError(f"stroke_duration must be 0 (the node's {stroke_duration:g} s) or within [{low:g}, {high:g}] "
                          f"s, got {duration!r}")
     return GoalSettings(target_roll=target, relative=bool(goal.relative), tolerance=given or tolerance,
-                        max_strokes=int(goal.max_strokes) or max_strokes, stroke_duration=duration or stroke_duration)
+                        max_strokes=strokes or max_strokes, stroke_duration=duration or stroke_duration)
+
+
+def reached(*, goal: GoalSettings, error: float, roll_rate: float, rate_tolerance: float, hold_time: float,
+            params: ModelParams) -> bool:
+    """Whether a goal is reached: abs(``error``) [rad] within its tolerance, abs(``roll_rate``) [rad/s] within
+    ``rate_tolerance``, and the body, coasting on at that rate (at U = 0 it never quite stops), still within the
+    tolerance ``hold_time`` [s] later in the model ``params`` (C*, I*, U referring to the goal's stroke_duration)."""
+    if not (abs(error) <= goal.tolerance and abs(roll_rate) <= rate_tolerance):
+        return False
+    drift, _ = coast(params=params, stroke_duration=goal.stroke_duration, roll_rate=roll_rate, duration=hold_time)
+    return abs(error - drift) <= goal.tolerance

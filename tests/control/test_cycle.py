@@ -13,7 +13,7 @@ import pytest
 
 from paper_rig import DEG, down_motion, fly, kinks_of_down, kinks_of_return, return_motion
 from rollflap_ros.control.adaptation import OnlineIdentification
-from rollflap_ros.control.cycle import plan_cycle, return_stroke
+from rollflap_ros.control.cycle import coast, plan_cycle, return_stroke
 from rollflap_ros.model.inverse import RollPlanner
 from rollflap_ros.model.params import ModelParams
 
@@ -96,3 +96,15 @@ def test_a_malformed_error_is_refused(planner, error):
     with pytest.raises(ValueError, match="error"):
         plan_cycle(plan_down=lambda r: planner.plan(roll=r, stroke_duration=T_F), params=params,
                    stroke_duration=T_F, error=error, roll_rate=0.0, return_duration=T_RETURN)
+
+
+@pytest.mark.parametrize("rate", [0.3, -0.05, 1e-3])
+def test_coast_is_the_closed_form_of_a_body_damped_by_both_resting_wings(rate):
+    """At U = 0 with the wings at rest, (1 + 2I*) ψ̈ = -2C* ψ̇|ψ̇|: ψ̇(t) = ψ̇₀/(1 + kψ̇₀t), ψ = ln(1 + kψ̇₀t)/k
+    (k = 2C*/(1 + 2I*), for ψ̇₀ > 0, and odd in ψ̇₀)."""
+    k, t = 2 * HIDDEN.c_star / (1 + 2 * HIDDEN.i_star), 2.5
+    a = abs(rate)
+    expected = math.copysign(math.log1p(k * a * t) / k, rate), math.copysign(a / (1 + k * a * t), rate)
+    got = coast(params=HIDDEN, stroke_duration=0.1, roll_rate=rate, duration=t)
+    assert got == pytest.approx(expected, rel=1e-6, abs=1e-12)
+    assert coast(params=ModelParams(c_star=1.0), stroke_duration=0.1, roll_rate=rate, duration=0.0) == (0.0, rate)

@@ -15,9 +15,9 @@ from collections import defaultdict
 
 import pytest
 
-from faults.support_faults import BAUD, CAL_DIR, DeviceProcess, Peer
+from faults.support_faults import BAUD, CAL_DIR, CONTROLLER_NAMESPACE, DeviceProcess, Peer
 from hil.driver_client import DriverClient, driver_args
-from support import installed_executable
+from support import REPO, NodeProcess, installed_executable
 
 _FIGURES: dict[str, dict] = defaultdict(dict)
 _FIGURES_PATH: list[str] = []
@@ -132,6 +132,38 @@ def planner(processes):
 @pytest.fixture
 def sim(processes):
     return _model_node(processes, "sim_node", "sim")
+
+
+_CONTROLLER: list[NodeProcess] = []   # the session's controller process, once started
+_LAST_CONTROLLER_TEST: list[str] = []  # node id of the last selected test that uses it
+
+
+@pytest.fixture(scope="session")
+def controller(tmp_path_factory):
+    """One controller_node process (node ``roll_controller``) shared by the parameter barrage and the malformed goals
+    (one start instead of one per file), stopped after the last selected test that uses it (below) so that it never
+    idles through the rest of the run. No rig and no planner: neither is needed to refuse a parameter or a malformed
+    goal, and a well-formed goal ends after ``roll_state_timeout`` (0.2 s) with "no roll_state". In a namespace of
+    its own (CONTROLLER_NAMESPACE), its /diagnostics remapped there too, so that its /stroke_result reader (KEEP_ALL),
+    its /downstroke_profile writer and its diagnostics never meet the other tests' nodes."""
+    args = [installed_executable("controller_node"), "--ros-args", "-r", f"__ns:={CONTROLLER_NAMESPACE}",
+            "-r", f"/diagnostics:={CONTROLLER_NAMESPACE}/diagnostics", "-p", "roll_state_timeout:=0.2"]
+    process = NodeProcess(args, tmp_path_factory.mktemp("fault-controller") / "controller.log", cwd=REPO)
+    _CONTROLLER.append(process)
+    yield process
+    process.stop()
+    _CONTROLLER.clear()
+
+
+@pytest.hookimpl(trylast=True)  # after -k/-m deselection
+def pytest_collection_modifyitems(items):
+    users = [item.nodeid for item in items if "controller" in getattr(item, "fixturenames", ())]
+    _LAST_CONTROLLER_TEST[:] = users[-1:]
+
+
+def pytest_runtest_teardown(item):
+    if _CONTROLLER and _LAST_CONTROLLER_TEST == [item.nodeid]:
+        _CONTROLLER[0].stop()  # the session fixture's own stop() later finds it gone
 
 
 @pytest.fixture

@@ -25,6 +25,9 @@ BAUD = {"rig": 1_000_000, "maestro": 115200, "dynamixel": 1_000_000}
 WING_JOINTS = ("right_wing_flap", "left_wing_flap")
 STATUSES = ("flown", "interrupted", "refused", "superseded")
 
+# The session's controller_node runs here (conftest.controller): its node is CONTROLLER_NAMESPACE/roll_controller.
+CONTROLLER_NAMESPACE = "/fault_controller"
+
 # Floats that a message field may carry and a node must survive.
 HOSTILE_FLOATS = (math.nan, math.inf, -math.inf, 1e300, -1e300, 0.0, -0.0, -1.0, 5e-324, 1.7976931348623157e308)
 

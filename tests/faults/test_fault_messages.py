@@ -3,7 +3,8 @@
 After each barrage the node process is alive and still answers a normal request correctly: the planner gives a
 RollCommand of 0.2 rad a feasible answer with its id, the sim and the driver fly a good profile (status "flown").
 Every RollCommand gets exactly one DownstrokeProfile with its id; every DownstrokeProfile that describes a stroke
-gets exactly one StrokeResult ("refused" with a reason when its stroke is out of range).
+gets exactly one StrokeResult ("refused" with a reason when its stroke is out of range, or its planned return: the
+reason names the return field).
 """
 from __future__ import annotations
 
@@ -143,15 +144,19 @@ def _in(value: float, low: float, high: float) -> bool:
 
 
 def verdict(msg: DownstrokeProfile) -> str:
-    """What a rig owes this profile, from the documented ranges (STROKE_DURATION_RANGE, MAX_SWEEP, peaks in [0, 1])."""
+    """What a rig owes this profile, from the documented ranges (STROKE_DURATION_RANGE, MAX_SWEEP, peaks in [0, 1];
+    a planned return: both return durations 0, or both within STROKE_DURATION_RANGE)."""
     fields = (msg.sweep_right, msg.sweep_left, msg.peak_time_right, msg.peak_time_left, msg.stroke_duration)
     if not msg.feasible and not all(math.isfinite(v) for v in fields):
         return NO_STROKE  # the planner's answer to an invalid request: nothing to fly
-    if msg.stroke_duration in (SHORTEST, LONGEST):
+    returns = (msg.return_duration_right, msg.return_duration_left)
+    if msg.stroke_duration in (SHORTEST, LONGEST) or any(v in (SHORTEST, LONGEST) for v in returns):
         return ANY
+    no_return = returns == (0.0, 0.0)  # -0.0 == 0.0: "both 0" plans none
     valid = (_in(msg.sweep_right, 0.0, MAX_SWEEP) and _in(msg.sweep_left, 0.0, MAX_SWEEP)
              and _in(msg.peak_time_right, 0.0, 1.0) and _in(msg.peak_time_left, 0.0, 1.0)
-             and _in(msg.stroke_duration, SHORTEST, LONGEST) and msg.profile in ("triangular", "smooth"))
+             and _in(msg.stroke_duration, SHORTEST, LONGEST) and msg.profile in ("triangular", "smooth")
+             and (no_return or all(_in(v, SHORTEST, LONGEST) for v in returns)))
     return FLY if valid else REFUSE
 
 
@@ -199,6 +204,82 @@ def hostile_profiles(first_id: int, *, duration: float, sweeps=(1.2, 1.7)) -> li
                              effort=[math.inf], time_from_start=Duration(sec=-2**31, nanosec=2**32 - 1))])))
     out.append(base(trajectory=JointTrajectory(joint_names=[HUGE], points=[JointTrajectoryPoint()] * 3)))
     return out
+
+
+# ---- the planned return (issue 11): DownstrokeProfile.return_duration_*, predicted_return_roll[_rate] -------------
+
+RETURN = (0.03, 0.02)  # a flyable planned return [s] (right, left): the other wing's, while one is hostile
+RETURN_FIELDS = ("return_duration_right", "return_duration_left")
+
+
+def hostile_return_profiles(first_id: int, *, duration: float, sweeps) -> list[tuple[DownstrokeProfile, str]]:
+    """(profile, what its one StrokeResult must be) for every hostile value of the return's fields, on a stroke that
+    is valid: a field name (refused, the reason naming that field), "flown" (the rig flies it: with the planned return
+    when the durations are > 0), or ANY (a range boundary).
+
+    What the rigs do with the fields (messages.return_from_msg, domain.stroke.ReturnStroke): both durations 0 (-0.0
+    included) plan no return; otherwise each duration must be within STROKE_DURATION_RANGE, the right one checked
+    first. predicted_return_roll is carried on the ticket and predicted_return_roll_rate not even that: neither is
+    flown on nor checked, so a profile whose only bad value is one of these is flown.
+    """
+    ids = iter(range(first_id, first_id + 1000))
+    out = []
+
+    def case(want: str, **fields) -> None:
+        msg = good_profile(next(ids), duration=duration, sweeps=sweeps)
+        msg.return_duration_right, msg.return_duration_left = RETURN
+        msg.predicted_return_roll, msg.predicted_return_roll_rate = -0.05, 0.0
+        for name, v in fields.items():
+            setattr(msg, name, v)
+        out.append((msg, want))
+
+    for name in RETURN_FIELDS:
+        # 0.0 and -0.0 (in HOSTILE_FLOATS) with the other wing's > 0: a half-planned return is no "both 0".
+        for v in HOSTILE_FLOATS + (1e-9, 0.0049, 10.0001, 1e4, SHORTEST):
+            case(ANY if v == SHORTEST else name, **{name: v})
+    case(RETURN_FIELDS[0], return_duration_right=math.nan, return_duration_left=math.nan)  # the first checked
+    case(RETURN_FIELDS[0], return_duration_right=-1e300, return_duration_left=math.inf)
+    for name in ("predicted_return_roll", "predicted_return_roll_rate"):
+        for v in (math.nan, math.inf, -math.inf, 1e300, -1e300, 5e-324):
+            case("flown", **{name: v})
+    case("flown", return_duration_right=0.0, return_duration_left=0.0, predicted_return_roll=math.nan,
+         predicted_return_roll_rate=math.nan)  # no return planned: what the planner's own answers carry
+    case("flown", return_duration_right=-0.0, return_duration_left=-0.0, predicted_return_roll=math.inf)
+    case("flown", return_duration_right=SHORTEST * 1.01, return_duration_left=LONGEST / 1000)
+    return out
+
+
+def check_return_results(cases: list[tuple[DownstrokeProfile, str]], results: dict[int, list], *,
+                         returns_flown: bool, may_supersede: bool) -> list[str]:
+    """Why the results of :func:`hostile_return_profiles` break their contract (one result each, checked by
+    :func:`check_results` too): a refusal names the return field with the bad value; a flyable one is flown (or
+    superseded in a full queue, if ``may_supersede``); a flown stroke whose return was planned reports the return's
+    roll and rate finite on a rig that flies returns (``returns_flown``), NaN on a sim whose trials start from rest
+    (it flies none)."""
+    problems = []
+    for msg, want in cases:
+        got = results.get(msg.command_id, [])
+        what = (f"profile {msg.command_id} (returns {msg.return_duration_right!r}/{msg.return_duration_left!r}, "
+                f"predicted {msg.predicted_return_roll!r}/{msg.predicted_return_roll_rate!r}): "
+                f"{[(r.status, r.reason[:100]) for r in got]}")
+        if len(got) != 1 or want == ANY:
+            continue  # check_results reports the count
+        result = got[0]
+        if want in RETURN_FIELDS:
+            # The reason reads "return duration_right must be within [0.005, 10] s, got nan".
+            wing = want.removeprefix("return_")
+            if result.status != "refused" or "return" not in result.reason or wing not in result.reason:
+                problems.append(f"{what}: expected refused naming {want}")
+            continue
+        if result.status not in (("flown", "superseded") if may_supersede else ("flown",)):
+            problems.append(f"{what}: expected flown")
+        elif result.status == "flown" and (msg.return_duration_right, msg.return_duration_left) != (0.0, 0.0):
+            finite = math.isfinite(result.return_roll) and math.isfinite(result.return_roll_rate)
+            if finite != returns_flown:
+                problems.append(f"{what}: return_roll {result.return_roll!r}, return_roll_rate "
+                                f"{result.return_roll_rate!r} (the rig {'flies' if returns_flown else 'skips'} "
+                                f"returns)")
+    return problems
 
 
 def extreme_id_profiles(duration: float) -> list[DownstrokeProfile]:
@@ -266,7 +347,9 @@ def test_sim_survives_every_malformed_profile_and_wing_command_and_answers_every
     assert client.wait(lambda: len(joints) > 0 and profiles_pub.get_subscription_count() > 0
                        and wings_pub.get_subscription_count() > 0, 20.0), process.output()
 
-    profiles = hostile_profiles(20_000, duration=0.02) + extreme_id_profiles(duration=0.02)
+    return_cases = hostile_return_profiles(25_000, duration=0.02, sweeps=(1.2, 1.7))
+    profiles = (hostile_profiles(20_000, duration=0.02) + [m for m, _ in return_cases]
+                + extreme_id_profiles(duration=0.02))
     huge = good_profile(29_999, duration=0.02)
     huge.trajectory = big_trajectory()
     profiles.append(huge)
@@ -299,6 +382,8 @@ def test_sim_survives_every_malformed_profile_and_wing_command_and_answers_every
     got = by_id(results.messages, "command_id")
     figures.add("lost", len(owed - set(got)))
     problems = check_results(profiles, got, rig="sim")
+    problems += check_return_results(return_cases, got, returns_flown=False, may_supersede=True)
+    figures.add("return_fields_tried", len(return_cases))
     assert not problems, f"{len(problems)} problems:\n" + "\n".join(problems[:25])
     positions = [p for m in joints.messages for p in m.position[1:]]
     assert positions and all(math.isfinite(p) and math.radians(-10.0) - 1e-9 <= p <= 2.9 + 1e-9 for p in positions)
@@ -347,7 +432,9 @@ def test_driver_survives_every_malformed_profile_wing_command_and_lifecycle_requ
     assert client.wait(lambda: profiles_pub.get_subscription_count() > 0 and len(client.joints) > 0, 20.0), \
         client.process.output()
 
-    profiles = hostile_profiles(30_000, duration=0.02, sweeps=(0.3, 0.45)) + extreme_id_profiles(duration=0.02)
+    return_cases = hostile_return_profiles(35_000, duration=0.02, sweeps=(0.3, 0.45))
+    profiles = (hostile_profiles(30_000, duration=0.02, sweeps=(0.3, 0.45)) + [m for m, _ in return_cases]
+                + extreme_id_profiles(duration=0.02))
     huge = good_profile(39_999, duration=0.02)
     huge.trajectory = big_trajectory()
     profiles.append(huge)
@@ -387,5 +474,7 @@ def test_driver_survives_every_malformed_profile_wing_command_and_lifecycle_requ
     got = by_id(results.messages, "command_id")
     figures.add("lost", len(owed - set(got)))
     problems = check_results(profiles, got, rig="driver")
+    problems += check_return_results(return_cases, got, returns_flown=True, may_supersede=False)
+    figures.add("return_fields_tried", len(return_cases))
     assert not problems, f"{len(problems)} problems:\n" + "\n".join(problems[:25])
     figures.add("faults_survived", len(profiles) + len(wing_messages) + len(bad_transitions))

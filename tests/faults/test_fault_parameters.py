@@ -19,7 +19,7 @@ from rcl_interfaces.msg import Log, Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter as RclpyParameter
 
-from faults.support_faults import CAL_DIR, by_id, good_profile, reliable, wait_started
+from faults.support_faults import CAL_DIR, CONTROLLER_NAMESPACE, by_id, good_profile, reliable, wait_started
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, StrokeResult
 from rollflap_ros.srv import PlanRoll
 
@@ -232,6 +232,47 @@ def test_sim_refuses_every_hostile_parameter_and_start_up_only_changes(sim, peer
     profiles.publish(good_profile(7))
     assert client.wait(lambda: any(r.command_id == 7 for r in results.messages), 15.0), process.output()[-3000:]
     assert by_id(results.messages, "command_id")[7][0].status == "flown"
+    figures.add("faults_survived", abuse.tried)
+
+
+def test_controller_refuses_every_hostile_parameter_and_its_read_only_planner_node(controller, peer, figures):
+    """The same barrage on roll_controller (the session's controller fixture, no rig): every hostile set refused with
+    a reason, every value unchanged; ``planner_node`` is start-up only, so even a valid node name is refused at run
+    time, alone or in an atomic set with a good change."""
+    from rollflap_ros.controller_node import CONTROLLER_PARAMS
+
+    client = peer("controller_params")
+    node = f"{CONTROLLER_NAMESPACE.strip('/')}/roll_controller"
+    abuse = ParameterAbuse(client, node, controller)
+    assert wait_started(client.wait, controller,
+                        lambda: client.client(ListParameters, f"/{node}/list_parameters").service_is_ready(), 60.0), \
+        (controller.proc.poll(), controller.output()[-3000:])
+    before = abuse.snapshot()
+    assert set(before) >= {spec.name for spec in CONTROLLER_PARAMS}, sorted(before)
+    abuse.barrage(CONTROLLER_PARAMS)
+    for other in ("other_planner", "/rig_b/planner", "planner"):
+        abuse.tried += 1
+        results = abuse.set(param("planner_node", value(T.PARAMETER_STRING, other)))
+        if results[0].successful or "read" not in results[0].reason.lower():
+            abuse.problems.append(f"controller: planner_node := {other!r} at run time: {results[0]}")
+        else:
+            abuse.rejected += 1
+    for bad in (param("planner_node", value(T.PARAMETER_STRING, "other_planner")),
+                param("tolerance", value(T.PARAMETER_DOUBLE, math.nan))):
+        abuse.tried += 1
+        atomic = abuse.call(SetParametersAtomically, "set_parameters_atomically", SetParametersAtomically.Request(
+            parameters=[param("c_star", value(T.PARAMETER_DOUBLE, 2.0)), bad]))
+        if atomic.result.successful or not atomic.result.reason:
+            abuse.problems.append(f"controller: c_star := 2 with {bad.name} {bad.value} atomically: {atomic.result}")
+        else:
+            abuse.rejected += 1
+    # The refusals are the values', not the service's: a good value is taken (and put back).
+    good = abuse.set(param("hold_time", value(T.PARAMETER_DOUBLE, 0.25)))
+    assert good[0].successful, good
+    assert abuse.snapshot()["hold_time"].double_value == 0.25
+    assert abuse.set(param("hold_time", before["hold_time"]))[0].successful
+    conclude(abuse, figures=figures, process=controller, before=before)
+    assert "Traceback" not in controller.output(), controller.output()[-3000:]
     figures.add("faults_survived", abuse.tried)
 
 

@@ -15,7 +15,8 @@ import pytest
 
 from support import REPO
 
-pytestmark = [pytest.mark.ros, pytest.mark.slow]
+# No node is started (so not `ros`): the build is CPU only and runs beside the DDS tests (Makefile `test`).
+pytestmark = [pytest.mark.build, pytest.mark.slow]
 
 VENV = Path(sys.prefix)
 _NOT_SOURCE = shutil.ignore_patterns(".venv", "build", "install", "log", ".git", "__pycache__", "*.pyc",

@@ -1,0 +1,84 @@
+"""When a cycle starts, in rig time: the lead it is planned with and the delay the rig takes to start it.
+
+At U = 0 a body's rate decays only as 1/t, so the body coasts on while the controller fits and plans (seconds). A
+cycle is therefore planned for the state the model predicts (:func:`rollflap_ros.control.cycle.coast`) at a start
+:attr:`CycleTiming.lead` seconds of rig time after its measurement, and its profile is published that long after the
+measurement less the rig's start delay (publication to the wings leaving the stroke-start pose), which the last
+flown cycle measured. A plan that took longer than its lead missed its start and is planned again, with the lead its
+planning time calls for.
+
+All times are rig time [s]: the stamps of ``roll_state``, so a busy host delays the controller's view but not the
+clock it plans on.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# The lead at first, at least, at most [s]; and the factor over the last planning time it keeps.
+FIRST_LEAD, MIN_LEAD, MAX_LEAD, LEAD_MARGIN = 2.0, 0.2, 10.0, 1.5
+# A wing this far from the stroke-start pose [rad] has started its stroke (how the start delay is measured).
+WING_MOVED = 1e-3
+# Largest start delay [s] believed (a rig that waits longer is waiting for something else).
+MAX_START_DELAY = 1.0
+# Rig time [s] of roll_state kept before a cycle's wings move and after its result: the rest around the cycle that
+# the identification sees.
+CYCLE_MARGIN = 0.05
+
+
+@dataclass
+class CycleTiming:
+    """The lead and start delay the controller has learnt so far.
+
+    Attributes
+    ----------
+    lead : float
+        Rig time [s] from a cycle's measurement to its planned start.
+    start_delay : float
+        Rig time [s] from publishing a profile to its stroke's start, as last measured.
+    """
+
+    lead: float = FIRST_LEAD
+    start_delay: float = 0.0
+
+    def publish_time(self, *, measured_at: float, lead: float) -> float:
+        """When [s of rig time] to publish a cycle measured at ``measured_at`` and planned ``lead`` s ahead."""
+        return measured_at + lead - self.start_delay
+
+    def planned(self, *, took: float, lead: float) -> bool:
+        """Record that planning a cycle for ``lead`` s ahead took ``took`` s of rig time; whether it made its start.
+
+        The next lead is :data:`LEAD_MARGIN` times the planning time plus the start delay, within
+        [:data:`MIN_LEAD`, :data:`MAX_LEAD`].
+        """
+        self.lead = min(MAX_LEAD, max(MIN_LEAD, LEAD_MARGIN * took + self.start_delay))
+        return took <= lead - self.start_delay
+
+    def flown(self, *, published: float, t: np.ndarray, wing_right: np.ndarray, wing_left: np.ndarray) -> float:
+        """Record a flown cycle from its samples (rig times ``t`` [s], wing angles [rad] from the stroke-start pose)
+        from its publication at ``published`` [s] on; the start of the samples the identification is given [s].
+
+        The start delay becomes the time from ``published`` to the first sample with a wing more than
+        :data:`WING_MOVED` from the start pose (at most :data:`MAX_START_DELAY`); the fit's window begins
+        :data:`CYCLE_MARGIN` before it (at ``published`` when no wing moved).
+        """
+        t = np.asarray(t, dtype=float)
+        moved = np.maximum(np.abs(np.asarray(wing_right, dtype=float)), np.abs(np.asarray(wing_left, dtype=float)))
+        moving = np.flatnonzero((t >= published) & (moved > WING_MOVED))
+        if moving.size == 0:
+            return published
+        first = float(t[moving[0]])
+        self.start_delay = min(MAX_START_DELAY, max(0.0, first - published))
+        return first - CYCLE_MARGIN
+
+
+def slope_rate(*, t: np.ndarray, roll: np.ndarray, at: float, window: float) -> float | None:
+    """The roll rate [rad/s] at ``at`` [s] as the least-squares slope of the finite ``roll`` [rad] samples at times
+    ``t`` [s] within ``window`` s before it (for a rig that measures no rate); None with fewer than 3 samples or no
+    time spread."""
+    t, roll = np.asarray(t, dtype=float), np.asarray(roll, dtype=float)
+    keep = (t >= at - window) & (t <= at) & np.isfinite(roll) & np.isfinite(t)
+    if np.count_nonzero(keep) < 3 or np.ptp(t[keep]) <= 0.0:
+        return None
+    return float(np.polyfit(t[keep] - at, roll[keep], 1)[0])
