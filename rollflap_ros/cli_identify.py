@@ -3,8 +3,9 @@ C*, I*, U).
 
 ``identify`` reads MCAP files (a directory: every ``*.mcap`` in it) as ``ros2 bag record -s mcap`` or the package's
 recorder writes them, one recording per file, and fits the model by output error
-(:func:`rollflap_ros.model.identify.identify`). ``params`` converts with
-:class:`rollflap_ros.model.params.PhysicalParams`: C* = ρ C_N0 c̄ s̄⁴ / (8 I_b), I* = I_w / I_b, U = V∞ t_f / s̄.
+(:func:`rollflap_ros.model.identify.identify`; with ``--fit-friction`` the rig's bearing friction b, c too).
+``params`` converts with :class:`rollflap_ros.model.params.PhysicalParams`: C* = ρ C_N0 c̄ s̄⁴ / (8 I_b),
+I* = I_w / I_b, U = V∞ t_f / s̄.
 """
 from __future__ import annotations
 
@@ -56,6 +57,10 @@ def add_parser(subparsers: Any) -> None:
                         "that never re-centres)")
     p.add_argument("--ignore-roll-rate", action="store_true",
                    help="do not use the recorded roll_rate (fit each stroke's initial rate)")
+    p.add_argument("--fit-friction", action="store_true",
+                   help="fit the bearing friction too (viscous b [1/s], Coulomb c [rad/s^2], the sim's "
+                        "bearing_viscous/bearing_coulomb) from the body's coast after each stroke; --write-params "
+                        "then writes them for the sim (slower: the coasts are fitted as well)")
     p.set_defaults(func=run_identify)
 
     q = subparsers.add_parser(
@@ -170,7 +175,12 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
     """Write a ROS 2 parameter file for every node (``/**``) with the identified model; returns the values.
 
     Every value is written as a float (rclpy refuses an integer for a double parameter), clipped into the nodes'
-    ranges (C* in [0.001, 100], I* and U >= 0, stroke_duration in the package's stroke-duration range).
+    ranges (C* in [0.001, 100], I* and U >= 0, stroke_duration in the package's stroke-duration range). A fitted
+    bearing friction (``result.fitted`` names it) is written too, as the sim's ``bearing_viscous`` [1/s] and
+    ``bearing_coulomb`` [rad/s²] (clipped into [0, 1000] and [0, 10000]): the file is for every node, and a node
+    ignores the parameters it does not declare (launch_scripts/rollflap.yaml's own rule), so the planner, whose
+    model has no friction, ignores them while the sim flies with them. Not fitted, they are not written: the fit
+    assumed none, which says nothing of the rig, and must not overwrite a sim's own friction.
     """
     import yaml
 
@@ -186,6 +196,12 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
               f"{result.residual_rms_deg:.3f} deg\n# C* 95 % CI [{ci[0]:.4g}, {ci[1]:.4g}]"
               + (f", I* 95 % CI [{result.i_star_ci95[0]:.4g}, {result.i_star_ci95[1]:.4g}]"
                  if result.i_star_ci95 else ", I* fixed") + "\n")
+    if "bearing_viscous" in result.fitted:
+        values["bearing_viscous"] = float(min(max(result.bearing_viscous, 0.0), 1000.0))
+        values["bearing_coulomb"] = float(min(max(result.bearing_coulomb, 0.0), 10000.0))
+        b_ci, c_ci = result.bearing_viscous_ci95, result.bearing_coulomb_ci95
+        header += (f"# bearing friction (the sim's; the planner ignores it): b 95 % CI [{b_ci[0]:.4g}, "
+                   f"{b_ci[1]:.4g}] 1/s, c 95 % CI [{c_ci[0]:.4g}, {c_ci[1]:.4g}] rad/s^2\n")
     Path(path).write_text(header + yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
     return values
 
@@ -213,7 +229,7 @@ def run_identify(args: argparse.Namespace) -> int:
     recordings, files = read_recordings(paths=args.paths, topic=args.topic)
     result = identify(recordings=recordings, u_star=args.u_star, reference_duration=args.reference_duration,
                       fit_u=args.fit_u, i_star=args.i_star, use_measured_rate=not args.ignore_roll_rate,
-                      starts_centred=args.starts_centred)
+                      starts_centred=args.starts_centred, fit_friction=args.fit_friction)
     record = result.to_record()
     record["files"] = files
     record["topic"] = args.topic

@@ -153,6 +153,65 @@ def test_identify_undetermined_exits_2(tmp_path, capsys):
     assert abs(record["c_star"] / TRUE_C - 1) < 0.03
 
 
+def test_identify_fit_friction_writes_the_sims_friction(tmp_path, capsys):
+    """--fit-friction on trials with hidden bearing friction (tests/model/test_identify_friction.py's solve_ivp truth):
+    b and c in the JSON with their intervals, and in the parameter file as the sim's bearing_viscous/bearing_coulomb,
+    which the sim declares and the planner ignores."""
+    from test_identify_friction import TRUE_B, TRUE_COULOMB, friction_flight
+
+    truth = friction_flight(random_moves(4, seed=41), c_star=TRUE_C, i_star=TRUE_I, viscous=TRUE_B,
+                            coulomb=TRUE_COULOMB)
+    path = tmp_path / "friction.mcap"
+    write_mcap(path, measured(truth, seed=42))
+    params = tmp_path / "identified.yaml"
+    status, out, err = _run(capsys, ["identify", str(path), "--fit-friction", "--json", "--write-params", str(params),
+                                     "--reference-duration", "0.1"])
+    assert status == 0, err
+    record = json.loads(out)
+    assert abs(record["c_star"] / TRUE_C - 1) < 0.03 and abs(record["i_star"] - TRUE_I) < 0.02
+    assert abs(record["bearing_viscous"] - TRUE_B) < 0.15 and abs(record["bearing_coulomb"] - TRUE_COULOMB) < 0.15
+    for key, true in (("bearing_viscous", TRUE_B), ("bearing_coulomb", TRUE_COULOMB)):
+        lo, hi = record[f"{key}_ci95"]
+        assert lo <= true <= hi and record[f"{key}_se"] > 0.0
+    assert record["fitted"][-2:] == ["bearing_viscous", "bearing_coulomb"]
+    text = params.read_text()
+    assert "# bearing friction" in text
+    values = yaml.safe_load(text)["/**"]["ros__parameters"]
+    assert set(values) == {"c_star", "i_star", "u_star", "stroke_duration", "bearing_viscous", "bearing_coulomb"}
+    assert all(type(v) is float for v in values.values()), values
+    assert values["bearing_viscous"] == pytest.approx(record["bearing_viscous"])
+    assert values["bearing_coulomb"] == pytest.approx(record["bearing_coulomb"])
+    # What the sim and the planner do with --params-file: the sim declares the friction and takes it, the planner
+    # declares only the model and never sees it.
+    import rclpy
+
+    from rollflap_ros.ros_params import MODEL_PARAMS, declare
+    from rollflap_ros.sim_node import SIM_PARAMS
+
+    context = rclpy.context.Context()
+    rclpy.init(context=context, args=["--ros-args", "--params-file", str(params)])
+    try:
+        sim = rclpy.create_node("sim", context=context)
+        planner = rclpy.create_node("planner", context=context)
+        simmed = declare(sim, SIM_PARAMS)
+        planned = declare(planner, MODEL_PARAMS)
+        assert not planner.has_parameter("bearing_viscous")
+        sim.destroy_node()
+        planner.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert {k: simmed[k] for k in values} == values
+    assert {k: planned[k] for k in ("c_star", "i_star")} == {k: values[k] for k in ("c_star", "i_star")}
+
+    # Without --fit-friction the file is the model alone (a fit that assumed no friction says nothing of the rig's).
+    status, out, err = _run(capsys, ["identify", str(path), "--json", "--write-params", str(params)])
+    assert status == 0, err
+    assert set(yaml.safe_load(params.read_text())["/**"]["ros__parameters"]) == {
+        "c_star", "i_star", "u_star", "stroke_duration"}
+    record = json.loads(out)
+    assert record["bearing_viscous"] == 0.0 and record["bearing_viscous_ci95"] is None
+
+
 # ------------------------------------------------------------------------------------------------------ params
 
 # docs/model.md §2: ρ = 1.2, c̄ = 0.08 m, s̄ = 0.3 m, I_b = 1e-3, I_w = 1e-4, V∞ = 2 m/s, t_f = 0.1 s

@@ -37,10 +37,23 @@ q_r − q_l constant in every stroke, I* acts only through 1 + 2I* with C*, so o
 then); and, after the fit, a standard error of C* below 25 % and of I* below 0.25. One stroke shape flown again and
 again is *not* such a case: the time course of each stroke separates C* (torque ∝ q̇²) from I* (reaction ∝ q̈); the
 result then carries a note.
+
+**Bearing friction** (``fit_friction``, off by default): the sim's model (:class:`rollflap_ros.sim.rig.RigSimulator`),
+Ω̇ = C* (τ_r* + τ_l*) − b ψ̇ − c sign ψ̇ with stiction, b [1/s] and c [rad/s²] per body inertia, fitted (>= 0) with the
+rest. Friction shows where the body coasts after a stroke, so each stroke's window is followed by a *coast* window
+(:func:`_coasts`): the rest up to the next re-centre, re-zero or stroke, from its own start rate and offset (the
+modelled end rate of a stroke carries the wing-rate estimate's error, which a long coast would turn into b and c).
+Where the wings rest their rates are taken as 0 (noisy estimated rates would drag a slow body). Coulomb friction is
+discontinuous at ψ̇ = 0: each RK4 step holds its sign, and a sample interval in which the body stops, or may move off
+from rest, is integrated in sub-steps with the stop and the break-away located (:func:`_friction_run`). b and c are
+told apart by how the coast decelerates: Coulomb friction at a constant rate, viscous in proportion to ψ̇, the air
+(U = 0) in proportion to ψ̇|ψ̇|; at U > 0 the air's damping is itself nearly linear in a slow ψ̇ and b becomes hard to
+tell from C*·U.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -54,6 +67,7 @@ from .aero import wing_torque
 from .params import ModelParams
 
 __all__ = [
+    "FRICTION_POST_FRACTION",
     "IdentificationError",
     "IdentificationResult",
     "RigRecording",
@@ -64,6 +78,12 @@ __all__ = [
 ]
 
 _DEG = math.pi / 180.0
+# With fit_friction each stroke is followed by its coast, at most this many times the stroke's own samples (a 0.1 s
+# stroke: up to 2 s; the stroke's window keeps 0.3 times, StrokeDetection.post_fraction).
+FRICTION_POST_FRACTION = 20.0
+# RK4 sub-steps of a sample interval in which the friction has an event (a stop, a body at rest that may move off):
+# within a stroke the torque on the body can swing through ±c and back within one sample interval.
+_EVENT_SUBSTEPS = 4
 
 
 class IdentificationError(ValueError):
@@ -72,7 +92,8 @@ class IdentificationError(ValueError):
     Attributes
     ----------
     parameter : str
-        What is not determined: "c_star", "i_star", "u_star", "strokes" or "samples".
+        What is not determined: "c_star", "i_star", "u_star", "bearing_viscous", "bearing_coulomb", "strokes" or
+        "samples".
     """
 
     def __init__(self, message: str, *, parameter: str) -> None:
@@ -195,6 +216,10 @@ class StrokeWindow:
         rest) or "fitted".
     truncated : bool
         The wings were still moving at the end of the piece (an interrupted stroke; kept).
+    coast : bool
+        Not a stroke but the coast after one (``identify(fit_friction=True)``): the rest after the stroke's window,
+        the wings still (``motion_start`` = ``motion_stop`` = ``start``, duration and sweeps 0), from its own
+        initial rate.
     """
 
     recording: int
@@ -209,6 +234,7 @@ class StrokeWindow:
     recentred: bool
     rate_source: str
     truncated: bool = False
+    coast: bool = False
 
     @property
     def n_samples(self) -> int:
@@ -239,7 +265,7 @@ class IdentificationResult:
     residual_rms : float
         RMS of measured − modelled roll over the samples used, rad.
     n_strokes, n_samples : int
-        Strokes and samples used.
+        Strokes (coasts not counted) and samples (coasts included) used.
     n_parameters : int
         Parameters estimated, nuisance ones (offsets, initial rates) included.
     fitted : tuple of str
@@ -247,7 +273,7 @@ class IdentificationResult:
     initial : tuple of float
         Start values (C*, I*) of the output-error fit (from the regression unless given).
     strokes : tuple of StrokeWindow
-        The windows used.
+        The windows used (with ``fit_friction``, the coasts after the strokes too: ``coast`` True).
     stroke_rms : tuple of float
         Residual RMS of each window, rad.
     residual_autocorrelation : float
@@ -258,6 +284,14 @@ class IdentificationResult:
         Model evaluations of the fit (Jacobians included).
     elapsed : float
         Wall time of :func:`identify`, s.
+    bearing_viscous, bearing_coulomb : float
+        Bearing friction per body inertia, b in 1/s and c in rad/s² (the sim's ``bearing_viscous``,
+        ``bearing_coulomb``): fitted with ``fit_friction``, else 0.0, the frictionless model the fit assumed (like a
+        ``u_star`` that was given, not fitted).
+    bearing_viscous_ci95, bearing_coulomb_ci95 : tuple of float or None
+        95 % confidence intervals (None when not fitted).
+    bearing_viscous_se, bearing_coulomb_se : float or None
+        Standard errors, as those of C* (None when not fitted).
     """
 
     c_star: float
@@ -288,6 +322,12 @@ class IdentificationResult:
     notes: tuple[str, ...] = ()
     n_evaluations: int = 0
     elapsed: float = 0.0
+    bearing_viscous: float = 0.0
+    bearing_coulomb: float = 0.0
+    bearing_viscous_ci95: tuple[float, float] | None = None
+    bearing_coulomb_ci95: tuple[float, float] | None = None
+    bearing_viscous_se: float | None = None
+    bearing_coulomb_se: float | None = None
 
     @property
     def residual_rms_deg(self) -> float:
@@ -299,7 +339,11 @@ class IdentificationResult:
         return ModelParams(c_star=self.c_star, i_star=max(self.i_star, 0.0), u_star=max(self.u_star, 0.0))
 
     def to_record(self) -> dict:
-        """JSON-ready summary: the keys of ``rollflap identify --json`` (angles in degrees where named ``_deg``)."""
+        """JSON-ready summary: the keys of ``rollflap identify --json`` (angles in degrees where named ``_deg``).
+
+        The bearing friction's keys (``bearing_viscous`` [1/s], ``bearing_coulomb`` [rad/s²], their ``_ci95`` and
+        ``_se``) come last, always: 0.0 and None when it was not fitted (then ``fitted`` does not name them).
+        """
 
         def pair(value: tuple[float, float] | None, scale: float = 1.0) -> list[float] | None:
             return None if value is None else [float(value[0]) * scale, float(value[1]) * scale]
@@ -332,6 +376,12 @@ class IdentificationResult:
             "residual_autocorrelation": self.residual_autocorrelation,
             "notes": list(self.notes),
             "elapsed_s": self.elapsed,
+            "bearing_viscous": self.bearing_viscous,
+            "bearing_coulomb": self.bearing_coulomb,
+            "bearing_viscous_ci95": pair(self.bearing_viscous_ci95),
+            "bearing_coulomb_ci95": pair(self.bearing_coulomb_ci95),
+            "bearing_viscous_se": self.bearing_viscous_se,
+            "bearing_coulomb_se": self.bearing_coulomb_se,
         }
 
 
@@ -546,6 +596,51 @@ def find_strokes(
     return tuple(windows)
 
 
+def _coasts(*, recordings: Sequence[RigRecording], strokes: tuple[StrokeWindow, ...], detection: StrokeDetection,
+            starts_centred: bool, use_measured_rate: bool) -> tuple[list[StrokeWindow], int]:
+    """The coast after each stroke for the friction fit, and how many were left out because the body stood still.
+
+    A coast is the rest from the end of the stroke's window to the end of its window with ``post_fraction`` raised to
+    :data:`FRICTION_POST_FRACTION` (the next re-centre or re-zero, half the way to the next stroke of the same piece).
+    It starts from its own rate, measured (``use_measured_rate``, the wings at rest: Ω/(1 + 2I*) = ψ̇) or fitted,
+    with its own offset: the modelled end rate of a stroke carries the wing-rate estimate's error, which over a long
+    coast would grow into the roll and into b and c. It ends where its roll has settled (within 4σ + 0.01° of its
+    last value from there on), a tenth of its length (at least ``min_samples``) later: a body held by the bearing shows
+    nothing more, and costs a step per sample. A coast in which the roll stays within its noise shows nothing of the
+    friction (a fitted start rate would not be determined) and is left out.
+    """
+    long_detection = dataclasses.replace(detection,
+                                         post_fraction=max(detection.post_fraction, FRICTION_POST_FRACTION))
+    coasts: list[StrokeWindow] = []
+    n_still = 0
+    for index, rec in enumerate(recordings):
+        mine = [w for w in strokes if w.recording == index]
+        if not mine:
+            continue
+        longer = {w.motion_start: w for w in find_strokes(recording=rec, detection=long_detection,
+                                                          starts_centred=starts_centred,
+                                                          use_measured_rate=use_measured_rate, index=index)}
+        sigma_roll = _noise_scale(rec.roll[np.isfinite(rec.roll)])
+        for w in mine:
+            other = longer.get(w.motion_start)
+            if other is None or other.stop - w.stop < detection.min_samples:
+                continue
+            a, b = w.stop, other.stop
+            roll = rec.roll[a:b]
+            if float(np.std(roll)) <= 3.0 * sigma_roll + 0.01 * _DEG:
+                n_still += 1
+                continue
+            moved = np.flatnonzero(np.abs(roll - roll[-1]) > 4.0 * sigma_roll + 0.01 * _DEG)
+            settled = int(moved[-1]) + 1 if moved.size else 0
+            b = min(b, a + settled + max(detection.min_samples, (b - a) // 10))
+            measured = use_measured_rate and bool(np.isfinite(rec.roll_rate[a]))
+            coasts.append(StrokeWindow(
+                recording=index, start=a, stop=b, motion_start=a, motion_stop=a, t_start=float(rec.t[a]),
+                duration=0.0, sweep_right=0.0, sweep_left=0.0, recentred=False,
+                rate_source="measured" if measured else "fitted", coast=True))
+    return coasts, n_still
+
+
 # ------------------------------------------------------------------------------------------------ smoothing
 
 def _local_quadratic(t: np.ndarray, x: np.ndarray, n_valid: np.ndarray, m: int
@@ -709,10 +804,17 @@ class _Batch:
     sigma_wing: float = 0.0
     half_width: int = 1
     grids: dict = field(default_factory=dict)
+    wings_moving: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), dtype=bool))  # (N-1, K) intervals
 
 
-def _build_batch(recordings: Sequence[RigRecording], windows: tuple[StrokeWindow, ...], widen: int = 0) -> _Batch:
-    """The padded windows with smoothed wing rates (fits ``widen`` samples wider each side than the default)."""
+def _build_batch(recordings: Sequence[RigRecording], windows: tuple[StrokeWindow, ...], widen: int = 0,
+                 still: bool = False) -> _Batch:
+    """The padded windows with smoothed wing rates (fits ``widen`` samples wider each side than the default).
+
+    ``still``: the wing rates are exactly 0 where the wings rest (outside :attr:`_Batch.wings_moving`), for the friction
+    fit's long coasts: there the estimated rates are noise, and a body coasting slowly through noisy wing rates would
+    feel a drag that is not there (E[−x|x|] ≈ −2σ√(2/π)·ψ̇ for x = ψ̇ + N(0, σ²), |ψ̇| ≪ σ).
+    """
     k_count = len(windows)
     n_valid = np.array([w.n_samples for w in windows])
     n = int(n_valid.max())
@@ -740,6 +842,19 @@ def _build_batch(recordings: Sequence[RigRecording], windows: tuple[StrokeWindow
     m_half = max(1, min(_half_width(sigma_wing, exact) + widen, (int(n_valid.min()) - 1) // 2))
     q_r_s, rate_r, mid_r = _wing_rates(t, qr, n_valid, m_half, sigma_wing, exact=exact)
     q_l_s, rate_l, mid_l = _wing_rates(t, ql, n_valid, m_half, sigma_wing, exact=exact)
+    # Where the wings move: the samples of each motion run and three more each side (the detector's threshold), and
+    # every sample interval that touches one of them. Elsewhere the wings rest: with ``still`` their rates are 0
+    # there, and the friction fit takes the torque a body at rest must be held against as zero (from estimated rates
+    # it would be their noise, differentiated). One mask for both, so that a held body feels every wing motion the
+    # model has (a start of motion inside an interval included).
+    node_moving = np.zeros((k_count, n), dtype=bool)
+    for k, w in enumerate(windows):
+        if w.motion_stop > w.motion_start:
+            node_moving[k, max(w.motion_start - w.start - 3, 0): w.motion_stop - w.start + 3] = True
+    wings_moving = node_moving[:, :-1] | node_moving[:, 1:]
+    if still:
+        rate_r, rate_l = np.where(node_moving, rate_r, 0.0), np.where(node_moving, rate_l, 0.0)
+        mid_r, mid_l = np.where(wings_moving, mid_r, 0.0), np.where(wings_moving, mid_l, 0.0)
     step = np.where(mask[:, 1:], np.diff(t, axis=1), 0.0)
     recentred = np.array([w.recentred for w in windows])
     # A re-centred window starts at the re-centre, where the wings were at rest at their zero pose (q = 0): what
@@ -778,18 +893,21 @@ def _build_batch(recordings: Sequence[RigRecording], windows: tuple[StrokeWindow
         free_rate=free_rate,
         groups=groups,
         rate_guess=rate_guess_all[free_rate], max_wing_rate=max_wing, sigma_wing=sigma_wing, half_width=m_half,
+        wings_moving=np.ascontiguousarray(wings_moving.T),
     )
 
 
-def _substeps(batch: _Batch, c_star: float, i_star: float, u: float) -> int:
+def _substeps(batch: _Batch, c_star: float, i_star: float, u: float, viscous: float = 0.0) -> int:
     """RK4 sub-steps per sample interval that keep h·λ <= 1 (λ the aerodynamic damping rate, 1/s).
 
     ∂Ω̇/∂Ω = C*/(1 + 2I*)·(|∂τ*/∂w|(w_r) + |∂τ*/∂w|(w_l)) with |∂τ*/∂w| <= 2|w| + 4u/3 and |w| <= |q̇| + |ψ̇|
     (|ψ̇| taken as at most half the fastest wing): explicit RK4 is unstable beyond h·λ ≈ 2.8 and loses accuracy well
-    before (docs/model.md: "n_steps >> 10 C* Δφ").
+    before (docs/model.md: "n_steps >> 10 C* Δφ"). A viscous bearing friction b [1/s] adds b/(1 + 2I*).
     """
     h = float(batch.step.max()) if batch.step.size else 0.0
     lam = c_star / (1.0 + 2.0 * max(i_star, 0.0)) * 2.0 * (2.0 * 1.5 * batch.max_wing_rate + 4.0 * u / 3.0)
+    if viscous > 0.0:
+        lam += viscous / (1.0 + 2.0 * max(i_star, 0.0))
     return max(1, int(math.ceil(h * lam / 1.0)))
 
 
@@ -847,8 +965,35 @@ def _torque_in_wind(w: np.ndarray, u: np.ndarray | float) -> np.ndarray:
     return _interp(np.arcsinh(x), z, ratio, 1.0, -1.0) * (x * x + 1.0) * (u * u)
 
 
+def _accel_function(gain: np.ndarray, u_col: np.ndarray | float, uu: np.ndarray):
+    """d(Ω/(1 + 2I*))/dt of the aerodynamics, ``accel(v, w)`` for the body rates v (cols) and the wings' rates w (2,
+    cols), with ``gain`` = C*/(1 + 2I*) per column and u per column (``u_col``; ``uu`` all values, for the branch)."""
+    if np.all(uu == 0.0):
+        neg_gain = -gain
+
+        def accel(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+            # U = 0: τ* = −w|w| exactly (docs/model.md §3), written out: this loop is the cost of the whole fit.
+            x = v + w
+            t = x * np.abs(x)
+            return neg_gain * (t[0] + t[1])
+    elif float(np.min(uu)) > 1e-9:
+        z, ratio = _torque_table()
+        inv_u = 1.0 / u_col
+        gain_u = gain * u_col * u_col
+
+        def accel(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+            x = (v + w) * inv_u
+            t = _interp(np.arcsinh(x), z, ratio, 1.0, -1.0) * (x * x + 1.0)
+            return gain_u * (t[0] + t[1])
+    else:
+        def accel(v: np.ndarray, w: np.ndarray) -> np.ndarray:
+            t = wing_torque(w=v + w, u=u_col)
+            return gain * (t[0] + t[1])
+    return accel
+
+
 def _simulate(batch: _Batch, c_star: np.ndarray, i_star: np.ndarray, u: np.ndarray, free_rates: np.ndarray,
-              n_sub: int) -> np.ndarray:
+              n_sub: int, friction: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """Modelled roll of every window from its initial state, without the fitted offsets, for P parameter sets.
 
     Fixed-step RK4 of the momentum form, ``n_sub`` steps per sample interval, vectorised across windows and
@@ -863,6 +1008,8 @@ def _simulate(batch: _Batch, c_star: np.ndarray, i_star: np.ndarray, u: np.ndarr
         (P, F) initial Ω/(1 + 2I*) [rad/s] of the windows whose initial state is fitted (ψ̇ when the wings rest).
     n_sub : int
         RK4 steps per sample interval.
+    friction : (numpy.ndarray, numpy.ndarray) or None
+        (P,) bearing friction b [1/s] and c [rad/s²] (:func:`_friction_run`); None: none (the frictionless loop).
 
     Returns
     -------
@@ -903,28 +1050,15 @@ def _simulate(batch: _Batch, c_star: np.ndarray, i_star: np.ndarray, u: np.ndarr
     uu = np.asarray(u, dtype=float)
     u_col = float(uu[0]) if np.all(uu == uu[0]) else col(uu)
     gain = c * inv  # d(Ω/(1 + 2I*))/dt = C*/(1 + 2I*) · (τ_r* + τ_l*)
-
-    if np.all(uu == 0.0):
-        neg_gain = -gain
-
-        def accel(v: np.ndarray, w: np.ndarray) -> np.ndarray:
-            # U = 0: τ* = −w|w| exactly (docs/model.md §3), written out: this loop is the cost of the whole fit.
-            x = v + w
-            t = x * np.abs(x)
-            return neg_gain * (t[0] + t[1])
-    elif float(np.min(uu)) > 1e-9:
-        z, ratio = _torque_table()
-        inv_u = 1.0 / u_col
-        gain_u = gain * u_col * u_col
-
-        def accel(v: np.ndarray, w: np.ndarray) -> np.ndarray:
-            x = (v + w) * inv_u
-            t = _interp(np.arcsinh(x), z, ratio, 1.0, -1.0) * (x * x + 1.0)
-            return gain_u * (t[0] + t[1])
-    else:
-        def accel(v: np.ndarray, w: np.ndarray) -> np.ndarray:
-            t = wing_torque(w=v + w, u=u_col)
-            return gain * (t[0] + t[1])
+    accel = _accel_function(gain, u_col, uu)
+    if friction is not None:
+        return _friction_run(
+            accel=accel, subset=lambda sel: _accel_function(gain[sel], u_col if np.ndim(u_col) == 0 else u_col[sel],
+                                                             uu),
+            steps=steps, rates=(rr, rl, mr, ml), moving=tile(np.repeat(batch.wings_moving, n_sub, axis=0)),
+            iota=i * inv, viscous=col(friction[0]) * inv, coulomb=col(friction[1]) * inv, state=state,
+            inertial=inertial, n_sub=n_sub,
+        ).reshape(-1, p_count, k_count).transpose(1, 2, 0)
 
     for j in range(n_steps):
         half, sixth, mid_shift = halves[j], sixths[j], shift_mid[j]
@@ -941,6 +1075,277 @@ def _simulate(batch: _Batch, c_star: np.ndarray, i_star: np.ndarray, u: np.ndarr
             k = (j + 1) // n_sub
             out[k] = integral + inertial[k]
     return out.reshape(out.shape[0], p_count, k_count).transpose(1, 2, 0)
+
+
+def _friction_run(*, accel, subset, steps: np.ndarray, rates: tuple[np.ndarray, ...], moving: np.ndarray,
+                  iota: np.ndarray, viscous: np.ndarray, coulomb: np.ndarray, state: np.ndarray,
+                  inertial: np.ndarray, n_sub: int) -> np.ndarray:
+    """:func:`_simulate`'s RK4 with bearing friction: the model of :class:`rollflap_ros.sim.rig.RigSimulator`.
+
+    The state s = Ω/(1 + 2I*) of each column gains −β ψ̇ − γ sign ψ̇, β = b/(1 + 2I*) and γ = c/(1 + 2I*) (``viscous``,
+    ``coulomb``, per column). Each RK4 step holds the Coulomb sign it starts with (a smooth right-hand side). At rest
+    (ψ̇ = 0 exactly: s is the wings' share ι (q̇_r − q̇_l), ι = I*/(1 + 2I*)) a body stays while the torque it must be
+    held against, the aerodynamic one at ψ̇ = 0 minus the reaction ι (q̈_r − q̈_l), is at most γ; checked at the
+    start, middle and end of every step at once, so that a body held all step costs two ``np.where``. Where the wings
+    rest (``moving`` False: outside the motion runs) that torque is zero, not the noise of the estimated wing
+    accelerations. A step in which ψ̇ reaches 0, or in which a body at rest may move off, is done again for those
+    columns alone: by :meth:`_FrictionStep.stop` where the wings rest (a stop, nothing else can happen), by
+    :meth:`_FrictionStep.turn` where the torque beats γ against the motion all step (a reversal, nothing else can
+    happen), else by :meth:`_FrictionStep.advance` (sub-steps, the stop and the break-away located). Inside a step
+    the wing rates are the quadratic through its start, middle and end rates, as in the sim.
+
+    ``accel(v, w)`` is the aerodynamic ds/dt of every column, ``subset(cols)`` the same function for the columns
+    ``cols``; ``rates`` the grid's node and midpoint wing rates (rr, rl, mr, ml), ``moving`` (steps, columns). Returns
+    the roll without the offsets, (steps/n_sub + 1, columns), as :func:`_simulate`'s own loop.
+    """
+    rr, rl, mr, ml = rates
+    wings_node = np.stack([rr, -rl], axis=1)
+    wings_mid = np.stack([mr, -ml], axis=1)
+    shift_node = iota * (rr - rl)
+    shift_mid = iota * (mr - ml)
+    integral = np.zeros(state.size)
+    n_steps = steps.shape[0]
+    out = np.empty((n_steps // n_sub + 1, state.size))
+    out[0] = inertial[0]
+    # The torque a body at rest must be held against at the start, middle and end of every step, all at once (the
+    # wings' accelerations are the derivative of each step's quadratic rates); a body at rest where it stays within
+    # γ at all three stays at rest for the step without further ado.
+    b1r, b2r = 4.0 * mr - 3.0 * rr[:-1] - rr[1:], 2.0 * rr[:-1] - 4.0 * mr + 2.0 * rr[1:]
+    b1l, b2l = 4.0 * ml - 3.0 * rl[:-1] - rl[1:], 2.0 * rl[:-1] - 4.0 * ml + 2.0 * rl[1:]
+    inv_h = np.where(steps > 0.0, 1.0 / np.where(steps > 0.0, steps, 1.0), 0.0)
+    zero = np.zeros(steps.shape)
+    within = np.ones(steps.shape, dtype=bool)
+    probes = []
+    for x, w in ((0.0, wings_node[:-1]), (0.5, wings_mid), (1.0, wings_node[1:])):
+        reaction = iota * ((b1r + 2.0 * x * b2r) - (b1l + 2.0 * x * b2l)) * inv_h
+        held = np.where(moving, accel(zero, w.transpose(1, 0, 2)) - reaction, 0.0)
+        within &= np.abs(held) <= coulomb
+        probes.append(held)
+    # Where that torque beats γ at all three in one direction, a body whose ψ̇ reaches 0 against it cannot stop
+    # there: it reverses at once (the common case within a stroke), with no further event in the step.
+    push = np.sign(probes[0])
+    strong = ((np.abs(probes[0]) > coulomb) & (np.abs(probes[1]) > coulomb) & (np.abs(probes[2]) > coulomb)
+              & (np.sign(probes[1]) == push) & (np.sign(probes[2]) == push))
+    simpson = steps / 6.0 * (shift_node[:-1] + 4.0 * shift_mid + shift_node[1:])
+    halves, sixths = 0.5 * steps, steps / 6.0
+
+    for j in range(n_steps):
+        half, sixth, mid_shift = halves[j], sixths[j], shift_mid[j]
+        v0 = state - shift_node[j]
+        d = np.sign(v0)
+        force = coulomb * d
+        a1 = accel(v0, wings_node[j]) - viscous * v0 - force
+        s2 = state + half * a1
+        v2 = s2 - mid_shift
+        a2 = accel(v2, wings_mid[j]) - viscous * v2 - force
+        s3 = state + half * a2
+        v3 = s3 - mid_shift
+        a3 = accel(v3, wings_mid[j]) - viscous * v3 - force
+        s4 = state + 2.0 * half * a3
+        v4 = s4 - shift_node[j + 1]
+        a4 = accel(v4, wings_node[j + 1]) - viscous * v4 - force
+        integral_end = integral + sixth * (state + 2.0 * (s2 + s3) + s4)
+        state_end = state + sixth * (a1 + 2.0 * (a2 + a3) + a4)
+        # At rest (ψ̇ = 0 exactly, d = 0) and held all step: still at rest at its end. At rest and not held, or ψ̇
+        # reached 0 within the step (at its end or at a stage: a dip through 0 and back is an event too, or the
+        # result would jump where the dip begins): the events. (A padding step, h = 0, is neither: a body at rest
+        # there feels no torque, a moving one keeps its rate.) With c = 0 a crossing is an event too; it moves on.
+        held = (d == 0.0) & within[j]
+        state_end = np.where(held, shift_node[j + 1], state_end)
+        integral_end = np.where(held, integral + simpson[j], integral_end)
+        v1 = state_end - shift_node[j + 1]
+        lowest = np.minimum(np.minimum(v2, v3) * d, np.minimum(v4 * d, v1 * d))
+        events = (lowest <= 0.0) & ~held
+        if events.any():
+            # Where the wings rest the torque on a body at rest is 0 (a body at rest is held all step) and ψ̇ of a
+            # coasting one falls monotonically: its event is a stop, located on the step itself. The others (the
+            # wings moving) go through the sub-steps.
+            quiet = events & ~moving[j]
+            stops = np.flatnonzero(quiet & (v1 * d <= 0.0))
+            passing = events & strong[j] & (push[j] == -d)
+            turns = np.flatnonzero(passing & (v1 * d <= 0.0))
+            if turns.size:
+                step = _FrictionStep(j=j, cols=turns, accel=subset(turns), steps=steps, rates=rates, moving=moving,
+                                     iota=iota, viscous=viscous, coulomb=coulomb)
+                state_end[turns], integral_end[turns] = step.turn(s0=state[turns], v0=v0[turns], v1=v1[turns],
+                                                                  base=integral[turns])
+            if stops.size:
+                step = _FrictionStep(j=j, cols=stops, accel=subset(stops), steps=steps, rates=rates, moving=moving,
+                                     iota=iota, viscous=viscous, coulomb=coulomb)
+                state_end[stops], integral_end[stops] = step.stop(
+                    s0=state[stops], v0=v0[stops], v1=v1[stops], base=integral[stops],
+                    end_share=shift_node[j + 1, stops])
+            cols = np.flatnonzero(events & ~quiet & ~passing)
+            if cols.size:
+                step = _FrictionStep(j=j, cols=cols, accel=subset(cols), steps=steps, rates=rates, moving=moving,
+                                     iota=iota, viscous=viscous, coulomb=coulomb)
+                state_end[cols], integral_end[cols] = step.advance(
+                    s0=state[cols], v0=v0[cols], base=integral[cols], end_share=shift_node[j + 1, cols])
+        state, integral = state_end, integral_end
+        if (j + 1) % n_sub == 0:
+            k = (j + 1) // n_sub
+            out[k] = integral + inertial[k]
+    return out
+
+
+class _FrictionStep:
+    """The friction events of one RK4 step j for the columns ``cols`` (see :func:`_friction_run`), all of them at once
+    (masks select; the columns are few and numpy's per-call cost is what counts). Fractions x of the step."""
+
+    def __init__(self, *, j: int, cols: np.ndarray, accel, steps: np.ndarray, rates: tuple[np.ndarray, ...],
+                 moving: np.ndarray, iota: np.ndarray, viscous: np.ndarray, coulomb: np.ndarray) -> None:
+        rr, rl, mr, ml = rates
+        self.accel, self.h, self.moving = accel, steps[j, cols], moving[j, cols]
+        self.iota, self.viscous, self.coulomb = iota[cols], viscous[cols], coulomb[cols]
+        # Each wing's rate as the quadratic r0 + x (b1 + x b2) through its start, middle and end rates (x = 0, ½, 1).
+        self.coef = []
+        for node, mid in ((rr, mr), (rl, ml)):
+            r0, rm, r1 = node[j, cols], mid[j, cols], node[j + 1, cols]
+            self.coef.append((r0, 4.0 * rm - 3.0 * r0 - r1, 2.0 * r0 - 4.0 * rm + 2.0 * r1))
+
+    def share(self, x: np.ndarray) -> np.ndarray:
+        """The wings' share ι (q̇_r − q̇_l) of s at fractions x: s of a body at rest."""
+        (r0, r1, r2), (l0, l1, l2) = self.coef
+        return self.iota * ((r0 - l0) + x * ((r1 - l1) + x * (r2 - l2)))
+
+    def wings(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The wings' rates about +x (2, n) and their share of s at fractions x."""
+        (r0, r1, r2), (l0, l1, l2) = self.coef
+        r, l = r0 + x * (r1 + x * r2), l0 + x * (l1 + x * l2)
+        return np.stack([r, -l]), self.iota * (r - l)
+
+    def held(self, x: np.ndarray) -> np.ndarray:
+        """The torque (ds/dt) a body at rest must be held against at fractions x: the aerodynamic one at ψ̇ = 0 minus
+        the reaction ι (q̈_r − q̈_l); zero where the wings rest."""
+        (r0, r1, r2), (l0, l1, l2) = self.coef
+        w = np.stack([r0 + x * (r1 + x * r2), -(l0 + x * (l1 + x * l2))])
+        reaction = self.iota * ((r1 - l1) + 2.0 * x * (r2 - l2)) / self.h
+        return np.where(self.moving, self.accel(np.zeros_like(x), w) - reaction, 0.0)
+
+    def part(self, s0: np.ndarray, xa: np.ndarray, xb: np.ndarray, sign: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """RK4 over the fractions [xa, xb] with the Coulomb sign held: s and ψ̇ at xb, ∫ s dt, and ψ̇ at the middle
+        (the stage whose product with ``sign`` is the smaller)."""
+        hh = (xb - xa) * self.h
+        (wa, sa), (wm, sm), (wb, sb) = self.wings(xa), self.wings(0.5 * (xa + xb)), self.wings(xb)
+        force = self.coulomb * sign
+
+        def f(s: np.ndarray, w: np.ndarray, share: np.ndarray) -> np.ndarray:
+            v = s - share
+            return self.accel(v, w) - self.viscous * v - force
+
+        k1 = f(s0, wa, sa)
+        s2 = s0 + 0.5 * hh * k1
+        k2 = f(s2, wm, sm)
+        s3 = s0 + 0.5 * hh * k2
+        k3 = f(s3, wm, sm)
+        s4 = s0 + hh * k3
+        k4 = f(s4, wb, sb)
+        s_end = s0 + (hh / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        v2, v3 = s2 - sm, s3 - sm
+        middle = np.where(v2 * sign <= v3 * sign, v2, v3)
+        return s_end, s_end - sb, (hh / 6.0) * (s0 + 2.0 * (s2 + s3) + s4), middle
+
+    def resting(self, xa: np.ndarray, xb: np.ndarray) -> np.ndarray:
+        """∫ s dt over [xa, xb] at rest: s is the wings' share, a quadratic in x (Simpson is exact)."""
+        return (xb - xa) * self.h / 6.0 * (self.share(xa) + 4.0 * self.share(0.5 * (xa + xb)) + self.share(xb))
+
+    def stop(self, *, s0: np.ndarray, v0: np.ndarray, v1: np.ndarray, base: np.ndarray, end_share: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """s and ∫ s dt at the step's end for bodies that coast to a stop in it with the wings at rest: ψ̇ from ``v0``
+        at its start to ``v1`` (the other sign) at its end of the sign-held step, stopped where the line between them
+        crosses 0 (ψ is stationary there: the stop's time error moves it to second order only), at rest after."""
+        sign, zero, one = np.sign(v0), np.zeros(s0.size), np.ones(s0.size)
+        x0 = np.clip(v0 / (v0 - v1), 0.0, 1.0)
+        return end_share.copy(), base + self.part(s0, zero, x0, sign)[2] + self.resting(x0, one)
+
+    def turn(self, *, s0: np.ndarray, v0: np.ndarray, v1: np.ndarray, base: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """s and ∫ s dt at the step's end for bodies that reverse in it, the torque beating γ against their motion all
+        step: the Coulomb sign held up to where ψ̇ reaches 0 (between ``v0`` and ``v1`` of the sign-held step, whose
+        line is exact up to there and off by less than 2γ h after), flipped from there on."""
+        sign, zero, one = np.sign(v0), np.zeros(s0.size), np.ones(s0.size)
+        x0 = np.clip(v0 / (v0 - v1), 0.0, 1.0)
+        s_mid, _, area, _ = self.part(s0, zero, x0, sign)
+        s_end, _, rest, _ = self.part(s_mid, x0, one, -sign)
+        return s_end, base + area + rest
+
+    def advance(self, *, s0: np.ndarray, v0: np.ndarray, base: np.ndarray, end_share: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """s and ∫ s dt at the step's end, from s = ``s0``, ψ̇ = ``v0`` (0: at rest) and ∫ s dt = ``base`` at its
+        start, in :data:`_EVENT_SUBSTEPS` sub-steps (the torque on the body may swing through ±c within one sample
+        interval of a stroke). In each: a moving body by RK4 with the Coulomb sign held, stopped where ψ̇ reaches 0
+        (interpolated linearly: ψ is stationary there, so the stop's time error moves it to second order only); a
+        body at rest held while the torque stays within γ at the start, middle and end of what is left of the
+        sub-step, else moving off from where it first exceeds γ (regula falsi, Illinois), in its direction, and at
+        rest at the sub-step's end if it stopped again. ``end_share``, s at rest at the end, is the loop's own (so
+        that the next step sees ψ̇ = 0 exactly)."""
+        n = s0.size
+        s, area = s0.copy(), base.copy()
+        rest = v0 == 0.0
+        for k in range(_EVENT_SUBSTEPS):
+            xa = np.full(n, k / _EVENT_SUBSTEPS)
+            xb = np.full(n, (k + 1) / _EVENT_SUBSTEPS)
+            x0 = xa
+            if not rest.all():
+                va = s - self.share(xa)
+                sign = np.where(rest, 0.0, np.sign(va))
+                s_m, v_m, a_m, v_mid = self.part(s, xa, xb, sign)
+                early = v_mid * sign <= 0.0  # through 0 by the middle (a dip and back included), else by the end
+                keep = ~rest & ~early & (v_m * sign > 0.0)
+                cross = ~rest & ~keep
+                if cross.any():
+                    # Linear between the start, the middle and the end: the two pieces meet at ½ when ψ̇ is 0 there,
+                    # so the stop moves continuously with the parameters.
+                    frac = np.where(early, 0.5 * va / np.where(cross & early, va - v_mid, 1.0),
+                                    0.5 + 0.5 * v_mid / np.where(cross & ~early, v_mid - v_m, 1.0))
+                    x0 = np.where(cross, xa + np.clip(frac, 0.0, 1.0) * (xb - xa), xa)
+                    a_m = np.where(cross, self.part(s, xa, x0, sign)[2], a_m)
+                s = np.where(keep, s_m, s)
+                area = np.where(rest, area, area + a_m)
+                rest = rest | cross
+            if rest.any():
+                s, area, rest = self._from_rest(s=s, area=area, rest=rest, x0=x0, xb=xb)
+        return np.where(rest, end_share, s), area
+
+    def _from_rest(self, *, s: np.ndarray, area: np.ndarray, rest: np.ndarray, x0: np.ndarray, xb: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The columns ``rest``, at rest from fraction x0 with ∫ s dt = ``area`` there, to fraction xb: s, ∫ s dt and
+        whether at rest at xb (the other columns pass through)."""
+        xm = 0.5 * (x0 + xb)
+        probes = [self.held(x) for x in (x0, xm, xb)]
+        over = [rest & (np.abs(p) > self.coulomb) for p in probes]
+        go = over[0] | over[1] | over[2]
+        s_out = np.where(rest, self.share(xb), s)
+        area_out = np.where(rest, area + self.resting(x0, xb), area)
+        if not go.any():
+            return s_out, area_out, rest
+        # It moves off from where |held| first reaches γ, between x0 and the first probe beyond, in the direction that
+        # torque pushes.
+        push = np.select([over[0], over[1]], [probes[0], probes[1]], probes[2])
+        late = go & ~over[0]
+        a, b = x0, np.where(late, np.where(over[1], xm, xb), x0)
+        fa = np.where(late, np.abs(probes[0]) - self.coulomb, -1.0)
+        fb = np.where(late, np.abs(push) - self.coulomb, 1.0)
+        if late.any():
+            side = np.zeros(s.size)
+            for _ in range(6):
+                x = b - fb * (b - a) / (fb - fa)
+                fx = np.where(late, np.abs(self.held(x)) - self.coulomb, 1.0)
+                right = fx > 0.0  # the root is left of x: x replaces b
+                # Illinois: an end kept twice in a row has its value halved (no one-sided stall).
+                fa = np.where(right & (side > 0.0), 0.5 * fa, fa)
+                fb = np.where(~right & (side < 0.0), 0.5 * fb, fb)
+                a, fa = np.where(right, a, x), np.where(right, fa, fx)
+                b, fb = np.where(right, x, b), np.where(right, fx, fb)
+                side = np.where(right, 1.0, -1.0)
+        start = np.where(late, b - fb * (b - a) / (fb - fa), x0)
+        direction = np.where(go, np.sign(push), 0.0)
+        s_moved, v_moved, a_moved, _ = self.part(self.share(start), start, xb, direction)
+        moved = go & (v_moved * direction > 0.0)  # else it moved off and stopped again: at rest at xb
+        s_out = np.where(moved, s_moved, s_out)
+        area_out = np.where(moved, area + self.resting(x0, start) + a_moved, area_out)
+        return s_out, area_out, rest & ~moved
 
 
 # ------------------------------------------------------------------------------------------------ the fit
@@ -962,6 +1367,15 @@ class _Problem:
         values.update(zip(self.names, x[: self.n_global]))
         return values["c_star"], values["i_star"], values["u"], x[self.n_global:]
 
+    @property
+    def fits_friction(self) -> bool:
+        return "viscous" in self.names
+
+    def friction(self, x: np.ndarray) -> tuple[float, float]:
+        """Bearing friction b [1/s], c [rad/s²] of a parameter vector (0, 0 when not fitted)."""
+        values = dict(zip(self.names, x[: self.n_global]))
+        return values.get("viscous", 0.0), values.get("coulomb", 0.0)
+
     def simulate_many(self, xs: np.ndarray) -> np.ndarray:
         """Modelled roll (P, K·N) flattened per parameter vector (rows of ``xs``), without offsets."""
         cs, iis, us = [], [], []
@@ -969,9 +1383,15 @@ class _Problem:
             c, i, u, _ = self.unpack(x)
             cs.append(c), iis.append(i), us.append(u)
         self.evaluations += len(xs)
-        # Enough RK4 sub-steps for the stiffest set (one count for all: the differences stay consistent).
-        self.n_sub = max(_substeps(self.batch, c, i, u) for c, i, u in zip(cs, iis, us))
-        sim = _simulate(self.batch, np.array(cs), np.array(iis), np.array(us), xs[:, self.n_global:], self.n_sub)
+        if not self.fits_friction:
+            # Enough RK4 sub-steps for the stiffest set (one count for all: the differences stay consistent).
+            self.n_sub = max(_substeps(self.batch, c, i, u) for c, i, u in zip(cs, iis, us))
+            sim = _simulate(self.batch, np.array(cs), np.array(iis), np.array(us), xs[:, self.n_global:], self.n_sub)
+            return sim.reshape(len(xs), -1)
+        bs, cc = (np.array(v) for v in zip(*(self.friction(x) for x in xs)))
+        self.n_sub = max(_substeps(self.batch, c, i, u, b) for c, i, u, b in zip(cs, iis, us, bs))
+        sim = _simulate(self.batch, np.array(cs), np.array(iis), np.array(us), xs[:, self.n_global:], self.n_sub,
+                        friction=(bs, cc))
         return sim.reshape(len(xs), -1)
 
     def project(self, values: np.ndarray) -> np.ndarray:
@@ -1135,8 +1555,9 @@ def identify(
     detection: StrokeDetection = StrokeDetection(),
     max_relative_se_c_star: float = 0.25,
     max_se_i_star: float = 0.25,
+    fit_friction: bool = False,
 ) -> IdentificationResult:
-    """Fit C*, I*, a roll-encoder bias (and U on request) to rig recordings by output error.
+    """Fit C*, I*, a roll-encoder bias (and U, and the bearing friction, on request) to rig recordings by output error.
 
     Parameters
     ----------
@@ -1163,6 +1584,11 @@ def identify(
         Stroke-finding settings.
     max_relative_se_c_star, max_se_i_star : float
         Largest standard error (relative for C*, absolute for I*) accepted as "determined".
+    fit_friction : bool
+        Fit the bearing friction too, the sim's model: Ω̇ = C* (τ_r* + τ_l*) − b ψ̇ − c sign ψ̇ with stiction
+        (b >= 0 in 1/s, c >= 0 in rad/s², per body inertia; see :class:`rollflap_ros.sim.rig.RigSimulator`). Each
+        stroke's window is then followed by its coast (the module docstring; ``strokes`` holds them, ``coast``
+        True), where friction shows. The default (False) is the frictionless fit, b = c = 0, exactly as before.
 
     Returns
     -------
@@ -1187,6 +1613,8 @@ def identify(
         raise ValueError("u_star > 0 needs the reference_duration it is given at")
     if i_star is not None and not (math.isfinite(i_star) and i_star >= 0.0):
         raise ValueError(f"i_star must be finite and >= 0, got {i_star!r}")
+    if not isinstance(fit_friction, (bool, np.bool_)):
+        raise ValueError(f"fit_friction must be True or False, got {fit_friction!r}")
 
     windows: list[StrokeWindow] = []
     for index, rec in enumerate(recordings):
@@ -1197,14 +1625,21 @@ def identify(
         raise IdentificationError(
             f"no strokes found in {n_total} samples: the wings never moved from rest by more than "
             f"{math.degrees(detection.min_excursion):.2f} deg (and back to rest)", parameter="strokes")
+    coasts: list[StrokeWindow] = []
+    n_still = 0
+    if fit_friction:
+        coasts, n_still = _coasts(recordings=recordings, strokes=tuple(windows), detection=detection,
+                                  starts_centred=starts_centred, use_measured_rate=use_measured_rate)
+        windows += coasts
     windows_t = tuple(windows)
-    batch = _build_batch(recordings, windows_t)
+    batch = _build_batch(recordings, windows_t, still=fit_friction)
     n_samples = int(batch.mask.sum())
-    durations = np.array([w.duration for w in windows_t])
+    durations = np.array([w.duration for w in windows_t if not w.coast])
     ref = reference_duration if reference_duration is not None else max(round(float(np.median(durations)), 3), 1e-3)
     u0 = u_star / ref
 
-    names = ["c_star"] + ([] if i_star is not None else ["i_star"]) + (["u"] if fit_u else [])
+    names = ["c_star"] + ([] if i_star is not None else ["i_star"]) + (["u"] if fit_u else []) + (
+        ["viscous", "coulomb"] if fit_friction else [])
     n_linear = len(batch.groups)
     n_params = len(names) + batch.free_rate.size + n_linear
     if n_samples < max(30, 5 * n_params):
@@ -1227,11 +1662,15 @@ def identify(
 
     fixed = {"i_star": i_star, "u": u0}
     problem = _Problem(batch=batch, names=tuple(names), fixed={k: v for k, v in fixed.items() if v is not None})
-    x0 = [start[0]] + ([] if i_star is not None else [start[1]]) + ([max(u0, 0.5 / ref)] if fit_u else [])
+    x0 = [start[0]] + ([] if i_star is not None else [start[1]]) + ([max(u0, 0.5 / ref)] if fit_u else []) + (
+        [0.0, 0.0] if fit_friction else [])
     x0 = np.concatenate([x0, batch.rate_guess])
-    # The nodes' parameter ranges (C* in [0.001, 100], I* in [0, 10]; U <= 50 at t_f,ref).
-    lower = [1e-3] + ([] if i_star is not None else [0.0]) + ([0.0] if fit_u else []) + [-np.inf] * batch.free_rate.size
-    upper = [100.0] + ([] if i_star is not None else [10.0]) + ([50.0 / ref] if fit_u else []) + (
+    # The nodes' parameter ranges (C* in [0.001, 100], I* in [0, 10]; U <= 50 at t_f,ref; the sim's b <= 1000 1/s,
+    # c <= 10000 rad/s²).
+    friction_lower, friction_upper = ([0.0, 0.0], [1000.0, 10000.0]) if fit_friction else ([], [])
+    lower = [1e-3] + ([] if i_star is not None else [0.0]) + ([0.0] if fit_u else []) + friction_lower + (
+        [-np.inf] * batch.free_rate.size)
+    upper = [100.0] + ([] if i_star is not None else [10.0]) + ([50.0 / ref] if fit_u else []) + friction_upper + (
         [np.inf] * batch.free_rate.size)
     x0 = np.clip(x0, np.array(lower) + 1e-12, np.array(upper) - 1e-12)
 
@@ -1266,9 +1705,11 @@ def identify(
         null = np.abs(vt[np.argmax(tiny)])
         worst = int(np.argmax(null[: len(names)]))
         name = names[worst] if null[worst] > 1e-3 else "c_star"
+        advice = ("record the body coasting after the strokes, from several rates down to rest" if name in (
+            "viscous", "coulomb") else "fly strokes of several amplitudes and unequal peak times")
         raise IdentificationError(
             f"{_label(name)} is not determined: the data leave it free (its effect on the roll equals that of the "
-            "other parameters); fly strokes of several amplitudes and unequal peak times", parameter=_public(name))
+            f"other parameters); {advice}", parameter=_public(name))
     bread = ((vt.T / sv**2) @ vt) / np.outer(scale, scale)  # (JᵀJ)⁻¹
     cov = bread * sigma2 * inflation
     # Per-stroke (cluster-robust) covariance: a model or smoothing error that is systematic within a stroke (the
@@ -1292,7 +1733,7 @@ def identify(
     # +0.24 % → +1.3 % (3- to 5-point fits), I* on a continuous rig −0.003 → −0.007.
     allowance = np.zeros(x.size)
     bias_shift = 0.0
-    wide = _build_batch(recordings, windows_t, widen=1)
+    wide = _build_batch(recordings, windows_t, widen=1, still=fit_friction)
     if wide.half_width > batch.half_width:
         alt = _Problem(batch=wide, names=problem.names, fixed=problem.fixed)
         moved = optimize.least_squares(alt.residuals, x, jac=alt.jacobian, bounds=(lower, upper), method="trf",
@@ -1355,9 +1796,13 @@ def identify(
         notes.append("roll bias not determined: no stroke started from a re-centred body (with the roll carried "
                      "over, a bias cannot be told from where the body stood); re-centre between trials or pass "
                      "starts_centred / --starts-centred if the recording begins at the rig's zero")
-    amp = _describe_amplitudes(windows_t)
+    amp = _describe_amplitudes(tuple(w for w in windows_t if not w.coast))
     if amp:
         notes.append(amp)
+    if fit_friction:
+        notes.append(f"bearing friction fitted on {len(coasts)} coasts after the strokes (each from its own rate)"
+                     + (f"; {n_still} coasts left out, the body stood still in them" if n_still else "")
+                     + ("" if coasts else ": without a coast only the strokes themselves show it"))
     if batch.free_rate.size:
         notes.append(f"{batch.free_rate.size} strokes started from an unmeasured roll rate (fitted)")
     if robust_used:
@@ -1384,7 +1829,7 @@ def identify(
         return ((values[name] - tq * errors[name]) * factor, (values[name] + tq * errors[name]) * factor)
 
     fitted = ["c_star"] + (["i_star"] if i_star is None else []) + (["u_star"] if fit_u else []) + (
-        ["roll_bias"] if bias is not None else [])
+        ["roll_bias"] if bias is not None else []) + (["bearing_viscous", "bearing_coulomb"] if fit_friction else [])
     return IdentificationResult(
         c_star=float(c_hat), i_star=float(i_hat), u_star=float(u_hat * ref), reference_duration=float(ref),
         roll_bias=bias, c_star_ci95=ci("c_star"), i_star_ci95=ci("i_star"), u_star_ci95=ci("u", ref),
@@ -1393,16 +1838,21 @@ def identify(
         u_star_se=float(errors["u"] * ref) if "u" in errors else None, roll_bias_se=bias_se,
         c_star_se_noise=float(se_noise["c_star"]),
         i_star_se_noise=float(se_noise["i_star"]) if "i_star" in se_noise else None, correlation=corr,
-        residual_rms=math.sqrt(ssr / n_samples), n_strokes=len(windows_t), n_samples=n_samples,
+        residual_rms=math.sqrt(ssr / n_samples), n_strokes=sum(not w.coast for w in windows_t), n_samples=n_samples,
         n_parameters=n_params, fitted=tuple(fitted), initial=(float(start[0]), float(start[1])), strokes=windows_t,
         stroke_rms=stroke_rms, residual_autocorrelation=float(rho), notes=tuple(notes),
         n_evaluations=problem.evaluations, elapsed=time.perf_counter() - started,
+        bearing_viscous=float(values.get("viscous", 0.0)), bearing_coulomb=float(values.get("coulomb", 0.0)),
+        bearing_viscous_ci95=ci("viscous"), bearing_coulomb_ci95=ci("coulomb"),
+        bearing_viscous_se=float(errors["viscous"]) if "viscous" in errors else None,
+        bearing_coulomb_se=float(errors["coulomb"]) if "coulomb" in errors else None,
     )
 
 
 def _label(name: str) -> str:
-    return {"c_star": "C*", "i_star": "I*", "u": "U"}.get(name, name)
+    return {"c_star": "C*", "i_star": "I*", "u": "U", "viscous": "the viscous bearing friction b",
+            "coulomb": "the Coulomb bearing friction c"}.get(name, name)
 
 
 def _public(name: str) -> str:
-    return {"u": "u_star"}.get(name, name)
+    return {"u": "u_star", "viscous": "bearing_viscous", "coulomb": "bearing_coulomb"}.get(name, name)
