@@ -16,6 +16,9 @@ from rollflap_ros.hardware.riglink import ErrorCode, Status  # noqa: E402
 from rollflap_ros.hardware.serial_link import LinkState  # noqa: E402
 from tests.hardware.reference import crc16_bitwise, wait_until  # noqa: E402
 
+# Real time against an emulated device on a pty: runs with the DDS tests, at full priority (Makefile `test`).
+pytestmark = pytest.mark.device
+
 CAL = load_calibration(Path(__file__).resolve().parents[2] / "launch_scripts" / "calibration" / "rig.yaml")
 
 

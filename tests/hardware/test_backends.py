@@ -19,6 +19,9 @@ from rollflap_ros.hardware.maestro_backend import MaestroBackend
 from rollflap_ros.hardware.serial_link import LinkState
 from tests.hardware.reference import wait_until
 
+# Real time against an emulated device on a pty: runs with the DDS tests, at full priority (Makefile `test`).
+pytestmark = pytest.mark.device
+
 # The backends are tested with the fixture calibrations, whose numbers the expected device units are derived from
 # (tests/hardware/fixtures/*.yaml headers); the example files are checked for validity in test_calibration.py, and
 # must drive their backends too (test_example_calibrations_drive_their_backends).

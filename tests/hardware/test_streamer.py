@@ -21,6 +21,9 @@ from rollflap_ros.hardware.serial_link import LinkState
 from rollflap_ros.hardware.streamer import SetpointStreamer
 from rollflap_ros.hardware.stroke_player import Phase, StrokePlayer
 
+# Real time against an emulated device on a pty: runs with the DDS tests, at full priority (Makefile `test`).
+pytestmark = pytest.mark.device
+
 TICK = 1.0 / 64  # s
 
 
