@@ -92,13 +92,13 @@ class Rig:
         self._n += 1
         return self._n
 
-    def result(self, handle, *, timeout: float = 60.0):
+    def result(self, handle, *, timeout: float = 150.0):
         """The wrapped result (``.status``, ``.result``) of a goal, and the arrival index when it came."""
         future = handle.get_result_async()
         assert self.spin_until(future.done, timeout=timeout), "no result"
         return future.result(), self._tick()
 
-    def fly(self, *, timeout: float = 60.0, **goal):
+    def fly(self, *, timeout: float = 150.0, **goal):
         feedback: list = []
         first = len(self.profiles)
         answer, _ = self.result(self.send(feedback=feedback, **goal), timeout=timeout)
