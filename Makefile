@@ -54,22 +54,9 @@ $(INSTALL_STAMP): $(BUILD)/CMakeCache.txt $(SOURCES)
 demo: $(INSTALL_STAMP)
 	$(PY) -m rollflap_ros.demo
 
-# The suite runs as two pytest sessions at once: the tests that start ROS 2 nodes or talk to an emulated device in
-# real time (markers `ros`, `device`) in the foreground, one after the other as always, and the rest (the model's
-# numerics, the colcon build: CPU only, no clock to keep) beside them at a lower priority (nice 10), so that they take
-# mostly the CPU the real-time tests leave idle while their nodes wait on timers, discovery and the wire. Each
-# session has its own ROS domain. PYTEST_ARGS go to both (e.g. PYTEST_ARGS=-x).
-# The second session's hang timeout is longer: at nice 10 a test may wait for the CPU.
+# PYTEST_ARGS go to pytest (e.g. PYTEST_ARGS=-x).
 test: $(INSTALL_STAMP)
-	@mkdir -p build
-	@nice -n 10 $(PY) -m pytest -m "not ros and not device" -p no:cacheprovider --timeout=1500 $(PYTEST_ARGS) > build/test-cpu.log 2>&1 & \
-	cpu=$$!; trap 'kill $$cpu 2>/dev/null; exit 130' INT TERM; \
-	echo "==> tests without ROS nodes or devices: running beside these at nice 10 (log: build/test-cpu.log)"; \
-	$(PY) -m pytest -m "ros or device" $(PYTEST_ARGS); ros=$$?; \
-	wait $$cpu; cpu_status=$$?; \
-	echo "==> tests without ROS nodes or devices (build/test-cpu.log):"; cat build/test-cpu.log; \
-	echo "==> tests with ROS nodes or devices: exit $$ros; the others: exit $$cpu_status"; \
-	test $$ros -eq 0 && test $$cpu_status -eq 0
+	$(PY) -m pytest $(PYTEST_ARGS)
 
 bench: $(INSTALL_STAMP)
 	for b in bench/bench_*.py; do echo "==> $$b"; $(PY) $$b || exit 1; done
