@@ -34,7 +34,10 @@ def test_ctrl_c_cancels_the_goal_after_its_stroke_and_exits_130_then_a_goal_is_f
                         name="fly")
     start_process([installed_executable("planner_node"), "--ros-args", *remap], name="planner")
     start_process([installed_executable("sim_node"), "--ros-args", *SIM, *remap], name="sim")
-    controller = start_process([installed_executable("controller_node"), "--ros-args", *remap], name="controller")
+    # Started together, the goal may reach the controller before the sim's first roll_state: it waits up to 15 s for
+    # one (the node's default of 2 s once aborted the goal on a loaded machine).
+    controller = start_process([installed_executable("controller_node"), "--ros-args", *remap,
+                                "-p", "roll_state_timeout:=15.0"], name="controller")
     deadline = time.monotonic() + 120.0
     while "stroke 1:" not in fly.output() and time.monotonic() < deadline:
         assert fly.proc.poll() is None, fly.output() + controller.output()
