@@ -12,6 +12,7 @@ import time
 import pytest
 from sensor_msgs.msg import JointState
 
+from faults.support_faults import DeviceProcess
 from hil.driver_client import DriverClient, driver_args
 from rollflap_ros.emulators.dynamixel import DynamixelEmulator
 from rollflap_ros.emulators.maestro import MaestroEmulator
@@ -368,26 +369,30 @@ def test_estop_and_device_restart_mid_stroke_are_reported_and_the_next_motion_is
         assert_limited(maestro_pairs(emu), cal)
 
 
-def test_dynamixel_strokes_report_the_measured_tracking_error(start_driver):
+def test_dynamixel_strokes_report_the_measured_tracking_error(start_driver, tmp_path):
     cal = CAL["dynamixel"]
     # Servos that slew at 4000 units/s = 6.1 rad/s (above the 5 rad/s limit) chase a stroke that peaks at
-    # 2 x 0.5 / 0.4 = 2.5 rad/s, a stream period or two behind.
-    with DynamixelEmulator(ids=(1, 2), max_speed_units=4000.0) as emu:
+    # 2 x 0.5 / 0.4 = 2.5 rad/s, a stream period or two behind. The servos run in a process of their own: in this
+    # one, a busy test thread holds them back (0.18 rad of "lag" in one loaded run).
+    emu = DeviceProcess("dynamixel", tmp_path / "dxl", max_speed_units=4000.0).wait_ready()
+    try:
         driver = start_driver(port=emu.port, backend="dynamixel", baud=BAUD["dynamixel"],
                               calibration_file=str(CAL_DIR / "dynamixel.yaml"), settle_time=0.05)
         assert driver.transition("configure") and driver.transition("activate"), driver.process.output()
         assert driver.wait(lambda: driver.diag_value("bus_watchdog_s") == "0.50", 5.0), driver.diag()
-        assert emu.bus_watchdog(1) == emu.bus_watchdog(2) == 25  # set at the handshake: 25 x 20 ms
+        assert emu.state()["bus_watchdog"] == {1: 25, 2: 25}  # set at the handshake: 25 x 20 ms
         driver.profile(20, duration=0.4, sweep_right=0.5, sweep_left=0.3)
         result = driver.result_for(20, 10.0)
         assert result is not None and result.status == "flown", result
         # The servos lag by a few ms at up to 2.5 rad/s: a measured error of some thousandths of a rad.
         assert 0.0005 < result.max_wing_tracking_error < 0.1, (result, driver.diag())
         assert driver.transition("deactivate") and driver.transition("cleanup")
-        for _, goals in emu.goal_log:
+        for _, goals in emu.received():
             for joint in cal.joints:
                 if joint.channel in goals:
                     assert joint.min_angle <= joint.from_device(goals[joint.channel]) <= joint.max_angle
+    finally:
+        emu.stop()
 
 
 # ---- when the host goes: SIGINT/SIGTERM park through the lifecycle; a crash leaves each device's watchdog -----------

@@ -135,7 +135,7 @@ class RigEmulator(PtyDevice):
         Longest move the firmware's first-order hold stretches one setpoint over, s (the first setpoint of a
         stream, one after a gap, or a late one, is reached within this; see :class:`StreamServo`).
     servo_delay
-        Playout delay, s: a SETPOINT is due this long after its host sample time mapped to device time
+        Playout delay, s (the protocol's :data:`~rollflap_ros.hardware.riglink.PLAYOUT_DELAY`): a SETPOINT is due this long after its host sample time mapped to device time
         (:class:`~rollflap_ros.hardware.clock_map.ClockMap`), so it may be up to this much later than the fastest frame and still be on time.
     clock_window
         Window of the host-clock offset estimate, s of device time (:class:`~rollflap_ros.hardware.clock_map.ClockMap`).
@@ -158,7 +158,7 @@ class RigEmulator(PtyDevice):
                  physics_rate_hz: float = 1000.0, telemetry_rate_hz: int = 500,
                  watchdog_timeout: float = 0.25, device_id: int = 0x52464C50,
                  version: int = riglink.PROTOCOL_VERSION, servo_max_speed: float = 100.0,
-                 servo_max_interval: float = 0.02, servo_delay: float = 0.008, clock_window: float = 1.0,
+                 servo_max_interval: float = 0.02, servo_delay: float = riglink.PLAYOUT_DELAY, clock_window: float = 1.0,
                  **kwargs: object) -> None:
         super().__init__(**kwargs)
         self.params = params if params is not None else ModelParams(c_star=1.0)

@@ -131,6 +131,9 @@ class ServoBackend(abc.ABC):
 
     name: ClassVar[str]
     provides_feedback: ClassVar[bool]
+    #: How long after its sample time a setpoint moves the servos, s, as the device's telemetry times it: the rig's
+    #: protocol plays each setpoint a fixed delay after its host sample time; 0 for a device that moves on arrival.
+    playout_delay: ClassVar[float] = 0.0
 
     def __init__(self, *, calibration: Calibration, handshake_timeout: float = 0.5,
                  silence_timeout: float = 0.3, keepalive_period: float = 0.05,

@@ -50,6 +50,7 @@ class RigBackend(ServoBackend):
 
     name = "rig"
     provides_feedback = True
+    playout_delay = riglink.PLAYOUT_DELAY
 
     def __init__(self, *, telemetry_rate_hz: int = 500, **kwargs: Any) -> None:
         super().__init__(**kwargs)

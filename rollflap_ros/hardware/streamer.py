@@ -17,15 +17,21 @@ by sending nothing. Every setpoint passes the backend's limiter (angle and speed
 What becomes of each stroke (:class:`~rollflap_ros.domain.outcome.StrokeOutcome`, one per stroke, never none):
 
 * FLOWN: it ran to its end and ``result_delay`` later its result is released by :meth:`SetpointStreamer.tick`. A
-  stroke whose ticket plans a return stroke ends with the return: ``flown_roll`` and ``final_roll_rate`` are read
-  ``result_delay`` after the down-stroke's end, ``return_roll`` (from then) and ``return_roll_rate``
-  ``result_delay`` after the return's end, when the result is released. Without a return both are NaN.
+  stroke whose ticket plans a return stroke ends with the return. Its rolls are read where the sim reads them, at
+  the stroke's own instants: ``flown_roll`` and ``final_roll_rate`` at the down-stroke's end, ``return_roll`` (from
+  there) and ``return_roll_rate`` at the return's end (without a return both are NaN). Each instant is the planned
+  one on the host's clock (the stroke's first setpoint's sample time plus the planned durations) plus the
+  backend's :attr:`~rollflap_ros.hardware.backend.ServoBackend.playout_delay` (the rig plays each setpoint that
+  long after its sample time), and the roll and rate there are interpolated between the two telemetry frames
+  around it, by the time each frame describes (:attr:`~rollflap_ros.hardware.backend.Telemetry.sampled`). The
+  stroke's start is read the same way. ``result_delay`` is how long the telemetry of the end may take to arrive; an
+  instant no frame has reached yet reads the latest frame.
 * INTERRUPTED: it had started and was cut short, down-stroke or return: the e-stop or deactivation (returned by
   :meth:`estop`, :meth:`deactivate`, :meth:`close`), or the link was lost or the device re-handshaked (a reconnect,
   a restart) before its result was due (released by the next :meth:`tick`); a cut return says so in the reason.
   ``flown_roll`` is the roll up to the cut within one device session (a cut return: the down-stroke's, and
-  ``return_roll`` the return's up to the cut, once the down-stroke's end was read), NaN when the stroke spans two
-  sessions (the roll encoder restarted with the device).
+  ``return_roll`` the return's up to the cut, once telemetry of the down-stroke's end had arrived), NaN when the
+  stroke spans two sessions (the roll encoder restarted with the device).
 * REFUSED: it had not started when the e-stop, deactivation or close dropped it.
 
 Counting (:class:`~rollflap_ros.domain.limits.SetpointLimiter`, per pair): a streamed pair counts once, when it
@@ -37,6 +43,8 @@ from __future__ import annotations
 
 import math
 import time
+from bisect import bisect_left
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -54,6 +62,10 @@ __all__ = ["SetpointStreamer", "StreamStats", "TickReport"]
 
 # The limiter needs dt > 0; two ticks on the same clock reading must not stop the stream.
 _MIN_DT = 1e-4
+# Telemetry kept from before the oldest open stroke's start [s]: the frame before its start instant.
+_HISTORY_MARGIN = 1.0
+# Most telemetry frames kept: a 10 s stroke and a 10 s return of a 1 kHz device, with room.
+_HISTORY_FRAMES = 50_000
 
 
 @dataclass(frozen=True)
@@ -69,11 +81,12 @@ class TickReport:
         The player's stroke events of this tick ("started", "finished", "returned").
     results
         Strokes whose ``result_delay`` ran out this tick (FLOWN), and strokes cut short since the previous tick by a
-        lost link or a new device session (INTERRUPTED). ``flown_roll`` [rad] is the roll at release minus the roll
-        at the stroke's start (NaN without a roll encoder), ``roll_error`` flown minus predicted, ``final_roll_rate``
-        [rad/s] the rate at release; with a return stroke both are read ``result_delay`` after the down-stroke's end
-        instead, and ``return_roll`` [rad] (the roll at release minus that roll) and ``return_roll_rate`` [rad/s] at
-        release. The setpoint counters count the stroke's own setpoints, from its first to its last (its return's).
+        lost link or a new device session (INTERRUPTED). ``flown_roll`` [rad] is the roll at the down-stroke's end
+        minus the roll at its start (NaN without a roll encoder), ``roll_error`` flown minus predicted,
+        ``final_roll_rate`` [rad/s] the rate at the down-stroke's end; with a return stroke, ``return_roll`` [rad] (the
+        roll at the return's end minus that at the down-stroke's) and ``return_roll_rate`` [rad/s] at the return's
+        end (the instants: see the module docstring). The setpoint counters count the stroke's own setpoints, from
+        its first to its last (its return's).
         ``max_wing_tracking_error`` [rad] is the largest |commanded - measured| wing angle over the telemetry that
         arrived from the stroke's first setpoint to its result, each sample against the setpoint sent last before it
         (so it includes the feedback path's delay); NaN where the device measures no position (Maestro).
@@ -118,24 +131,19 @@ class StreamStats:
 class _Book:
     """One started stroke, from its first setpoint to its outcome.
 
-    ``start_roll`` [rad] and the stroke's (nonfinite, clamp, rate-limit) ``counts`` at the start; the device
-    ``session`` and link ``disconnects`` it started in; ``max_error`` [rad] the largest tracking error so far (NaN
-    until a measured sample); while its return flies, ``returning``, and ``down_due`` [s], when the down-stroke's end
-    is read (``down_roll`` [rad], ``down_rate`` [rad/s], ``down_read``); once finished (after its return, if any),
-    ``due`` [s] and the ``end_counts``.
+    ``started`` [s, host clock]: the sample time of its first setpoint; the stroke's (nonfinite, clamp, rate-limit)
+    ``counts`` at the start; the device ``session`` and link ``disconnects`` it started in; ``max_error`` [rad] the
+    largest tracking error so far (NaN until a measured sample); ``returning`` while its return flies; once finished
+    (after its return, if any), ``due`` [s] and the ``end_counts``.
     """
 
     ticket: StrokeTicket
-    start_roll: float
+    started: float
     counts: tuple[int, int, int]
     session: int
     disconnects: int
     max_error: float = math.nan
     returning: bool = False
-    down_due: float = math.inf
-    down_roll: float = math.nan
-    down_rate: float = math.nan
-    down_read: bool = False
     due: float = math.inf
     end_counts: tuple[int, int, int] | None = None
     closed: bool = field(default=False)
@@ -154,7 +162,7 @@ class SetpointStreamer:
         Nominal tick period, s (> 0): the first tick's dt, and the reference of the jitter figure.
     result_delay
         How long after a stroke finishes its result waits for telemetry, s (>= 0): the roll encoder reports the end
-        of the stroke a little after the last setpoint goes out.
+        of the stroke a little after the last setpoint goes out (the device's playout delay and the link's).
     park_speed
         Wing speed of every move to the safe pose, rad/s (> 0): the watchdog's, after :meth:`deactivate` and in
         :meth:`close`; None for the player's ``preposition_speed``. Never above the calibrated speed limit (the
@@ -193,6 +201,7 @@ class SetpointStreamer:
         self._last_sent: tuple[float, float] | None = None
         self._books_at_send: list[_Book] = []
         self._last_telemetry: Telemetry | None = None
+        self._history: deque[Telemetry] = deque(maxlen=_HISTORY_FRAMES)  # what the open strokes are read from
         # What the limiter counted for streamed pairs (rejected, clamped, rate-limited): left out of every stroke's.
         self._stream_counts = [0, 0, 0]
         self._stream_rate_counted = False  # the held streamed pair has counted as rate-limited once already
@@ -351,16 +360,26 @@ class SetpointStreamer:
             dt = self._period
         backend = self.backend
         backend.poll()
+        frames = backend.take_telemetry()
+        self._remember(frames, now=now)
         self._track_error()
         self._check_continuity()
         sent, events = None, ()
         if self.can_move and (self._active or self._parking):
             sent, events = self._stream(now=now, dt=max(dt, _MIN_DT))
-        self._read_down_ends(now=now)
         results = tuple(self._cut) + self._release_due(now=now)
         self._cut = []
         return TickReport(sent=sent, events=events, results=results, telemetry=backend.read_telemetry(),
-                          frames=backend.take_telemetry())
+                          frames=frames)
+
+    def _remember(self, frames: tuple[Telemetry, ...], *, now: float) -> None:
+        """Keep the frames the open strokes may still be read from: since a margin before the oldest one's start."""
+        self._history.extend(frames)
+        books = ([self._flying] if self._flying is not None else []) + self._pending
+        starts = [book.started for book in books if math.isfinite(book.started)]
+        keep_from = min(starts, default=now) - _HISTORY_MARGIN
+        while self._history and self._history[0].sampled < keep_from:
+            self._history.popleft()
 
     def _stream(self, *, now: float, dt: float) -> tuple[LimitedSetpoint, tuple[StrokeEvent, ...]]:
         backend = self.backend
@@ -372,7 +391,7 @@ class SetpointStreamer:
         # start roll is the body's before the wings move.
         for event in events:
             if event.kind == "started":
-                self._start(event.ticket)
+                self._start(event.ticket, now=event.stamp)
         if setpoint is not None and self._player.phase is Phase.STREAMING:
             sent = self._send_streamed(setpoint, dt=dt, now=now)
         elif setpoint is not None:
@@ -387,7 +406,7 @@ class SetpointStreamer:
                 if arrival is not None:
                     self._latencies.append(self._clock() - arrival)
             elif event.kind == "finished" and event.ticket.return_stroke is not None:
-                self._returning(event.ticket, now=now)
+                self._returning(event.ticket)
             else:  # "finished" without a return, or "returned"
                 self._finish(event.ticket, now=now)
         self._last_sent = (sent.right, sent.left)
@@ -456,34 +475,26 @@ class SetpointStreamer:
             else:
                 self._pending.remove(book)
 
-    def _start(self, ticket: StrokeTicket) -> None:
-        self._flying = _Book(ticket=ticket, start_roll=self._roll(), counts=self._stroke_counts(),
-                             session=self.backend.session, disconnects=self.backend.stats().disconnects)
+    def _start(self, ticket: StrokeTicket, *, now: float) -> None:
+        self._flying = _Book(ticket=ticket, started=now, counts=self._stroke_counts(), session=self.backend.session,
+                             disconnects=self.backend.stats().disconnects)
 
-    def _returning(self, ticket: StrokeTicket, *, now: float) -> None:
-        """The down-stroke ended and its return begins: its end is read ``result_delay`` from now."""
+    def _returning(self, ticket: StrokeTicket) -> None:
+        """The down-stroke ended and its return begins."""
         book = self._flying
         if book is None or book.ticket is not ticket:  # not booked at its start (cannot happen through tick)
             return
-        book.returning, book.down_due = True, now + self._result_delay
+        book.returning = True
 
     def _finish(self, ticket: StrokeTicket, *, now: float) -> None:
         book = self._flying if self._flying is not None and self._flying.ticket is ticket else None
         self._flying = None
         if book is None:  # not booked at its start (cannot happen through tick; kept safe)
-            book = _Book(ticket=ticket, start_roll=math.nan, counts=(0, 0, 0), session=self.backend.session,
+            book = _Book(ticket=ticket, started=math.nan, counts=(0, 0, 0), session=self.backend.session,
                          disconnects=self.backend.stats().disconnects)
         book.due = now + self._result_delay
         book.end_counts = self._stroke_counts()
         self._pending.append(book)
-
-    def _read_down_ends(self, *, now: float) -> None:
-        """Read the roll and its rate for each stroke whose down-stroke ended ``result_delay`` ago (its return flies
-        or has flown): read as a result's roll is, by the latest telemetry once the delay is over."""
-        books = ([self._flying] if self._flying is not None else []) + self._pending
-        for book in books:
-            if not book.down_read and book.down_due <= now:
-                book.down_roll, book.down_rate, book.down_read = self._roll(), self._roll_rate(), True
 
     def _stroke_counts(self) -> tuple[int, int, int]:
         """The limiter's (rejected, clamped, rate-limited) counts without the streamed pairs': what a stroke's
@@ -522,13 +533,40 @@ class SetpointStreamer:
 
     def _measured(self, book: _Book) -> tuple[float, float, float, float]:
         """(flown_roll [rad], final_roll_rate [rad/s], return_roll [rad], return_roll_rate [rad/s]) of the stroke,
-        by the latest telemetry: once its down-stroke's end was read (a return flew or flies after it), the
-        down-stroke's roll from the start to then and the return's from then to now; otherwise the roll from the
-        start to now and NaN for the return."""
-        roll, rate = self._roll(), self._roll_rate()
-        if book.down_read:
-            return book.down_roll - book.start_roll, book.down_rate, roll - book.down_roll, rate
-        return roll - book.start_roll, rate, math.nan, math.nan
+        read at its instants (the module docstring): the down-stroke's roll from its start to its end and, with a
+        return whose start telemetry has reached (a return flew or flies after it), the return's from there to its
+        end; an instant not reached yet (a cut stroke) reads the latest frame, and a return whose start was not
+        reached is NaN."""
+        stroke, back = book.ticket.stroke, book.ticket.return_stroke
+        start = book.started + self.backend.playout_delay
+        down_end = start + stroke.duration
+        roll_0, _ = self._state_at(start)
+        roll_1, rate_1 = self._state_at(down_end)
+        if back is None:
+            return roll_1 - roll_0, rate_1, math.nan, math.nan
+        if not (self._history and self._history[-1].sampled >= down_end):
+            return roll_1 - roll_0, rate_1, math.nan, math.nan
+        roll_2, rate_2 = self._state_at(down_end + back.duration)
+        return roll_1 - roll_0, rate_1, roll_2 - roll_1, rate_2
+
+    def _state_at(self, when: float) -> tuple[float, float]:
+        """(roll [rad], roll rate [rad/s]) at host time ``when`` [s]: interpolated linearly between the telemetry
+        frames around it; the latest frame if none describes a later time, the oldest kept if none an earlier one;
+        NaN without a roll encoder or telemetry."""
+        history = self._history
+        if not history or not math.isfinite(when):
+            return self._roll(), self._roll_rate()
+        times = [frame.sampled for frame in history]
+        k = bisect_left(times, when)
+        if k >= len(history):
+            return _encoder(history[-1])
+        if k == 0 or times[k] == when:
+            return _encoder(history[k])
+        if times[k] <= times[k - 1]:  # out of order (a clock map that moved): no interval to interpolate in
+            return _encoder(history[k])
+        (roll_a, rate_a), (roll_b, rate_b) = _encoder(history[k - 1]), _encoder(history[k])
+        w = (when - times[k - 1]) / (times[k] - times[k - 1])
+        return roll_a + w * (roll_b - roll_a), rate_a + w * (rate_b - rate_a)
 
     def _counted(self, book: _Book) -> tuple[int, int, int]:
         """(rejected, clamped, rate-limited) setpoints of the stroke: from its start to its finish, or to now."""
@@ -575,3 +613,9 @@ class SetpointStreamer:
             period_jitter_p99_s=jitter,
             profile_latency_max_s=float(latencies.max()) if latencies.size else math.nan,
             telemetry_age_s=now - telemetry.stamp if telemetry is not None else math.nan)
+
+
+def _encoder(telemetry: Telemetry) -> tuple[float, float]:
+    """(roll [rad], roll rate [rad/s]) of one frame, NaN for what the device does not measure."""
+    return (math.nan if telemetry.roll is None else telemetry.roll,
+            math.nan if telemetry.roll_rate is None else telemetry.roll_rate)

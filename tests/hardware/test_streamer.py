@@ -71,8 +71,8 @@ class LoopBackend(ServoBackend):
         self.frames_received += 1
         right, left = self.limiter.last
         bias = self.bias if self.measured else 0.0
-        self._telemetry = Telemetry(stamp=self._clock(), right=right + bias, left=left - bias, measured=self.measured,
-                                    roll=self.roll, roll_rate=self.roll_rate)
+        self._receive_telemetry(Telemetry(stamp=self._clock(), right=right + bias, left=left - bias,
+                                          measured=self.measured, roll=self.roll, roll_rate=self.roll_rate))
 
     def _reset_parsers(self) -> None:
         pass
@@ -131,9 +131,10 @@ def test_a_stroke_result_comes_result_delay_after_the_finish_with_the_roll_flown
     assert list(released) == [12]
     (outcome,) = released[12]
     assert outcome.ticket.command_id == 7
-    # The roll at the start tick was 2/128 rad, the roll at release 12/128: flown 10/128; error = flown - 1/16.
-    assert outcome.flown_roll == 10 / 128
-    assert outcome.roll_error == 10 / 128 - 0.0625
+    # Read at the stroke's own instants, not at the release (tick 12, 12/128 rad): the roll at its start (tick 2) was
+    # 2/128 rad and at its planned end (tick 10) 10/128: flown 8/128; error = flown - 1/16.
+    assert outcome.flown_roll == 8 / 128
+    assert outcome.roll_error == 8 / 128 - 0.0625
     # The loopback "servos" report exactly the setpoint sent before each telemetry frame: no tracking error.
     assert outcome.max_wing_tracking_error == 0.0 and outcome.status == "flown" and outcome.reason == ""
     assert outcome.setpoints_rejected == outcome.setpoints_clamped == 0
@@ -507,11 +508,11 @@ def test_a_planned_return_flies_after_the_down_stroke_and_its_result_comes_resul
     released = {k: r.results for k, r in reports.items() if r.results}
     assert list(released) == [20]  # result_delay (2 ticks) after the return's end, not after the down-stroke's
     (outcome,) = released[20]
-    # The down-stroke read as without a return, result_delay after its end (tick 12): 12/128 - 2/128, 12/256 rad/s.
-    assert (outcome.flown_roll, outcome.final_roll_rate) == (10 / 128, 12 / 256)
-    assert outcome.roll_error == 10 / 128 - 0.0625
-    # The return: from then to the release, 20/128 - 12/128, and the rate at the release.
-    assert (outcome.return_roll, outcome.return_roll_rate) == (8 / 128, 20 / 256)
+    # The down-stroke read at its end (tick 10) while the return already flew: 10/128 - 2/128, 10/256 rad/s.
+    assert (outcome.flown_roll, outcome.final_roll_rate) == (8 / 128, 10 / 256)
+    assert outcome.roll_error == 8 / 128 - 0.0625
+    # The return: from there to its end (tick 18), 18/128 - 10/128, and the rate there, not at the release (tick 20).
+    assert (outcome.return_roll, outcome.return_roll_rate) == (8 / 128, 18 / 256)
     assert outcome.status == "flown" and outcome.reason == "" and outcome.max_wing_tracking_error == 0.0
 
 
@@ -556,7 +557,7 @@ def test_whatever_cuts_a_stroke_cuts_its_return_interrupted_with_the_reason_sayi
     streamer, backend, clock = make()
     streamer.activate()
     streamer.play(StrokeTicket(stroke=STROKE, command_id=6, return_stroke=RETURN), now=0.0)
-    fly_rolling(streamer, clock, 0, 15)  # returning since tick 10; the down-stroke's end read at tick 12
+    fly_rolling(streamer, clock, 0, 15)  # returning since tick 10
     assert streamer.phase is Phase.RETURNING
     cut = cut_by(streamer, backend, clock, how, 15)
     assert [(o.ticket.command_id, o.status, o.reason) for o in cut] == [(6, "interrupted", reason)]
@@ -564,23 +565,45 @@ def test_whatever_cuts_a_stroke_cuts_its_return_interrupted_with_the_reason_sayi
     if how == "restart":  # the roll spans two device sessions: nothing of it is known
         values = (outcome.flown_roll, outcome.final_roll_rate, outcome.return_roll, outcome.return_roll_rate)
         assert all(math.isnan(v) for v in values)
-    else:  # the down-stroke's roll as read at tick 12, the return's up to the last telemetry (tick 14)
-        assert (outcome.flown_roll, outcome.final_roll_rate) == (10 / 128, 12 / 256)
-        assert (outcome.return_roll, outcome.return_roll_rate) == (2 / 128, 14 / 256)
+    else:  # the down-stroke's roll at its end (tick 10), the return's up to the last telemetry (tick 14)
+        assert (outcome.flown_roll, outcome.final_roll_rate) == (8 / 128, 10 / 256)
+        assert (outcome.return_roll, outcome.return_roll_rate) == (4 / 128, 14 / 256)
     assert streamer.phase is not Phase.RETURNING
     _, later = fly_until(streamer, clock, 16, 80)
     assert later == []  # the cut return does not come back, and nothing else is reported for it
 
 
-def test_a_return_cut_before_the_down_strokes_end_was_read_reports_the_roll_up_to_the_cut():
+def test_a_stroke_cut_in_its_down_stroke_reports_the_roll_up_to_the_cut_and_no_return():
     streamer, backend, clock = make(result_delay=4 * TICK)
     streamer.activate()
     streamer.play(StrokeTicket(stroke=STROKE, command_id=8, return_stroke=RETURN), now=0.0)
-    fly_rolling(streamer, clock, 0, 13)  # returning since tick 10; its end would be read at tick 14
+    fly_rolling(streamer, clock, 0, 8)  # flying since tick 2; its end would be at tick 10
     (outcome,) = streamer.estop()
-    assert (outcome.status, outcome.reason) == ("interrupted", "e-stop during its return")
-    assert (outcome.flown_roll, outcome.final_roll_rate) == (10 / 128, 12 / 256)  # start (2) to the cut (12)
+    assert (outcome.status, outcome.reason) == ("interrupted", "e-stop")
+    assert (outcome.flown_roll, outcome.final_roll_rate) == (5 / 128, 7 / 256)  # start (2) to the last frame (7)
     assert math.isnan(outcome.return_roll) and math.isnan(outcome.return_roll_rate)
+
+
+class PlayoutBackend(LoopBackend):
+    """A loopback "device" that plays each setpoint half a tick after its sample time, as the rig plays its stream."""
+
+    playout_delay = TICK / 2
+
+
+def test_the_rolls_are_read_at_the_strokes_instants_plus_the_playout_delay_between_two_frames():
+    clock = Clock()
+    backend = PlayoutBackend(calibration=calibration(), clock=clock, keepalive_period=1000.0)
+    backend.open(port="loop://", baud=115200, allow_loopback=True)
+    player = StrokePlayer(watchdog_timeout=0.25, settle_time=2 * TICK, preposition_speed=1.0)
+    streamer = SetpointStreamer(backend=backend, player=player, period=TICK, result_delay=2 * TICK, clock=clock)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=5, return_stroke=RETURN), now=0.0)
+    reports = fly_rolling(streamer, clock, 0, 24)
+    (outcome,) = [r for report in reports.values() for r in report.results]
+    # Started at tick 2, down-stroke's end at 10, return's at 18 (as above), each played half a tick later: the
+    # frames of ticks k and k + 1 (k/128 rad, k/256 rad/s) give the roll at k + 1/2 as their mean.
+    assert (outcome.flown_roll, outcome.final_roll_rate) == (10.5 / 128 - 2.5 / 128, 10.5 / 256)
+    assert (outcome.return_roll, outcome.return_roll_rate) == (18.5 / 128 - 10.5 / 128, 18.5 / 256)
 
 
 def test_a_link_lost_after_the_return_before_its_end_was_measured_interrupts_the_stroke_and_says_so():
@@ -593,7 +616,8 @@ def test_a_link_lost_after_the_return_before_its_end_was_measured_interrupts_the
     (outcome,) = tick(streamer, clock, 20, roll=1.0).results
     assert (outcome.status, outcome.reason) == ("interrupted", "link lost before the return's end was measured: "
                                                                "unplugged")
-    assert (outcome.flown_roll, outcome.return_roll, outcome.return_roll_rate) == (12 / 128, 5 / 128, 19 / 256)
+    # Telemetry had passed both ends (the last frame is tick 19's): each read at its end, 2 -> 10 -> 18.
+    assert (outcome.flown_roll, outcome.return_roll, outcome.return_roll_rate) == (8 / 128, 8 / 128, 18 / 256)
 
 
 # ---- never fling the wings: every move to the safe pose at preposition_speed at most ---------------------------------

@@ -23,6 +23,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from rollflap_ros.hardware.calibration import load_calibration
+from rollflap_ros.messages import cycle_profile, stroke_from_msg
+from rollflap_ros.model.params import ModelParams
+from rollflap_ros.model.return_stroke import plan_return, predict
 from rollflap_ros.msg import DownstrokeProfile, RollCommand
 from support import REPO, installed_executable
 
@@ -102,19 +105,24 @@ def fly(rig, driver, command_id: int, roll_deg: float):
     driver.commands.publish(RollCommand(id=command_id, roll_angle=math.radians(roll_deg), stroke_duration=0.1))
     assert driver.wait(lambda: len(driver.results) > n, 10.0), driver.process.output()
     result = driver.results.messages[-1]
-    gap, late = 0.0, 0
-    if rig.emulator is not None:
-        log = rig.emulator.setpoints()[before:]
-        # The stroke's own setpoints (the wings moving), and the one before the first: a gap while the wings rest at
-        # the start pose changes nothing, a gap in mid-stroke makes the rig fly a chord of the planned motion.
-        moving = [k for k in range(1, len(log)) if log[k][1:] != log[k - 1][1:]]
-        stroke = moving[:1]
-        while stroke and stroke[-1] + 1 in moving:  # the first run of moving setpoints: the stroke (then the wings hold)
-            stroke.append(stroke[-1] + 1)
-        arrivals = [log[k][0] for k in ([stroke[0] - 1] + stroke if stroke else [])]
-        gap = max((b - a for a, b in zip(arrivals, arrivals[1:])), default=0.0)
-        late = sum(rig.emulator.playout()["late"]) - late_before
+    gap, late = stream_stall(rig, before=before, late_before=late_before) if rig.emulator is not None else (0.0, 0)
     return result, gap, late
+
+
+def stream_stall(rig, *, before: int, late_before: int) -> tuple[float, int]:
+    """(longest arrival gap [s], setpoints later than their due time) of the stroke the emulated rig flew since it
+    had applied ``before`` setpoints and counted ``late_before`` late ones. The stroke's own setpoints are the first
+    run of moving ones (a down-stroke and its return are one run), and the one before the first: a gap while the
+    wings rest at the start pose changes nothing, a gap in mid-stroke makes the rig fly a chord of the planned
+    motion."""
+    log = rig.emulator.setpoints()[before:]
+    moving = [k for k in range(1, len(log)) if log[k][1:] != log[k - 1][1:]]
+    stroke = moving[:1]
+    while stroke and stroke[-1] + 1 in moving:  # the first run of moving setpoints: the stroke (then the wings hold)
+        stroke.append(stroke[-1] + 1)
+    arrivals = [log[k][0] for k in ([stroke[0] - 1] + stroke if stroke else [])]
+    gap = max((b - a for a, b in zip(arrivals, arrivals[1:])), default=0.0)
+    return gap, sum(rig.emulator.playout()["late"]) - late_before
 
 
 def test_flown_roll_matches_the_profiles_prediction(hil):
@@ -141,6 +149,49 @@ def test_flown_roll_matches_the_profiles_prediction(hil):
 
 finite_or_not = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),
                           st.sampled_from([math.nan, math.inf, -math.inf, 1e308, -1e308]))
+
+
+def test_a_cycles_rolls_are_read_at_the_down_strokes_and_the_returns_ends(hil):
+    """A profile with a planned return (what the controller flies): the driver reads ``flown_roll`` and
+    ``final_roll_rate`` at the down-stroke's end, while the return already flies, and the return's at its own end,
+    as the sim does. Truth: the model's prediction at the emulated rig's own C* (1), from rest (``predict`` for the
+    down-stroke, ``plan_return`` from the rate it leaves); the roll tolerances are this module's, the rates' 0.05
+    rad/s + 5 %. Read 30 ms later, the down-stroke's roll would include 30 ms of the return (about 0.03 rad here).
+    A stalled stream is flown again, as in the test above."""
+    rig, driver = hil
+    if rig.emulator is None:
+        pytest.skip("the emulated rig's model is known; a real rig's is not")
+    down = DownstrokeProfile(feasible=True, profile="triangular", stroke_duration=0.1, sweep_right=1.5,
+                             sweep_left=1.2, peak_time_right=0.5, peak_time_left=0.5)
+    params = ModelParams(c_star=1.0)
+    roll_d, rate_d = predict(params=params, stroke_duration=0.1, stroke=stroke_from_msg(down))
+    back = plan_return(params=params, stroke_duration=0.1, profile="triangular", sweep_right=1.5, sweep_left=1.2,
+                       duration=0.3, initial_roll_rate=rate_d)
+    assert back.feasible and abs(rate_d) > 0.3, (back, rate_d)  # the down-stroke leaves a rate the return arrests
+    down.predicted_roll = down.requested_roll = roll_d
+    down.predicted_roll_rate = rate_d
+    flown, refown = None, 0
+    for attempt in range(ATTEMPTS):
+        rig.recentre(driver)
+        before = len(rig.emulator.setpoints())
+        late_before = sum(rig.emulator.playout()["late"])
+        command_id = 500 + attempt
+        driver.profiles.publish(cycle_profile(down, return_plan=back, command_id=command_id))
+        flown = driver.result_for(command_id, 10.0)
+        assert flown is not None, driver.process.output()
+        gap, late = stream_stall(rig, before=before, late_before=late_before)
+        if gap <= STALL and not late:
+            break
+        refown += 1
+    assert flown.status == "flown" and flown.setpoints_clamped == 0, flown
+    rows = [("down roll", flown.flown_roll, roll_d, ABSOLUTE + RELATIVE * abs(roll_d)),
+            ("down end rate", flown.final_roll_rate, rate_d, 0.05 + 0.05 * abs(rate_d)),
+            ("return roll", flown.return_roll, back.predicted_roll, ABSOLUTE + RELATIVE * abs(back.predicted_roll)),
+            ("return end rate", flown.return_roll_rate, back.predicted_roll_rate, 0.05)]
+    print("\nHIL cycle (flown, predicted): " + ", ".join(f"{name} {a:+.4f}, {b:+.4f}" for name, a, b, _ in rows)
+          + (f" ({refown} flown again after a stall)" if refown else ""))
+    for name, measured, predicted, tolerance in rows:
+        assert abs(measured - predicted) <= tolerance, (name, measured, predicted, rows)
 
 
 def test_no_command_of_any_kind_makes_a_setpoint_leave_the_limits(hil):
