@@ -119,8 +119,10 @@ POLL = 0.02
 # Plans of one cycle that may miss their start time before the last one flies late.
 PLAN_ATTEMPTS = 3
 # Changes of the estimates smaller than these (relative for C* and U, absolute for I*) are not loaded into the
-# planner: a reload rebuilds its tables (seconds), and the cycle is predicted with the controller's estimates anyway.
-RELOAD_RELATIVE, RELOAD_I_STAR = 2e-3, 2e-3
+# planner. A reload rebuilds its tables and reach (2-4 s on a loaded 2-core machine, while the body coasts on), and
+# the planner's model only picks the down-stroke a request maps to: each cycle is root-found and predicted with the
+# controller's own estimates, and its return arrests what the down-stroke leaves.
+RELOAD_RELATIVE, RELOAD_I_STAR = 0.02, 0.01
 # Worker threads: a flying goal, a goal waiting for it, the subscriptions, service answers and the action server.
 EXECUTOR_THREADS = 8
 

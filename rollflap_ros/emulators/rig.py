@@ -303,7 +303,8 @@ class RigEmulator(PtyDevice):
                 for servo, value in zip(self.servos, setpoint):
                     servo.command(value, arrival=max(arrival, t_start), due=due)
             angles = [servo.angle(t_end) for servo in self.servos]
-            # The step's mean rate: RigSimulator interpolates the rate linearly over the step.
+            # The servos move in straight lines: the step's mean rate is its rate from start to end (a step's rate
+            # taken from the one before would lag each change of speed by half a step: C* fitted 1-3 % low).
             rates = [(new - old) / self.dt for new, old in zip(angles, self.wings)]
             self.wings = angles
         self._physics(rates)
@@ -317,7 +318,8 @@ class RigEmulator(PtyDevice):
 
     def _physics(self, rates: list[float]) -> None:
         self.sim.step(dt=self.dt, wing_right=self.wings[0], wing_left=self.wings[1],
-                      wing_rate_right=rates[0], wing_rate_left=rates[1])
+                      wing_rate_right=rates[0], wing_rate_left=rates[1], wing_rates_mid=tuple(rates),
+                      wing_rates_start=tuple(rates))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

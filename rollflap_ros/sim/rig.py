@@ -126,14 +126,17 @@ class RigSimulator:
 
     def step(
         self, *, dt: float, wing_right: float, wing_left: float, wing_rate_right: float, wing_rate_left: float,
-        wing_rates_mid: tuple[float, float] | None = None,
+        wing_rates_mid: tuple[float, float] | None = None, wing_rates_start: tuple[float, float] | None = None,
     ) -> RigState:
         """Advance by ``dt`` seconds to the given wing joint angles (rad) and rates (rad/s) at the step's end.
 
         One RK4 step. Its midpoint stages use ``wing_rates_mid`` (right, left) [rad/s], the rates at the middle of
         the step, when the caller knows them (a planned stroke: then the step is fourth-order for any smooth
-        motion); otherwise the mean of the previous step's end rates and the given ones (exact for piecewise-linear
-        rates whose kinks fall on step boundaries, second-order for curved ones).
+        motion); otherwise the mean of the step's start rates and the given ones (exact for piecewise-linear
+        rates whose kinks fall on step boundaries, second-order for curved ones). The start rates are
+        ``wing_rates_start`` (right, left) [rad/s] when given, else the previous step's end rates: a wing that
+        moves in straight lines (a servo's playout) passes its mean rate over the step as start, middle and end, so
+        that a change of speed is not spread over the step after it.
 
         Returns
         -------
@@ -144,11 +147,13 @@ class RigSimulator:
         s = self._state
         wing_rate_right, wing_rate_left = float(wing_rate_right), float(wing_rate_left)
         derivs = self._derivs
+        start_r, start_l = ((s.wing_rate_right, s.wing_rate_left) if wing_rates_start is None
+                            else (float(wing_rates_start[0]), float(wing_rates_start[1])))
         if wing_rates_mid is None:
-            mid_r, mid_l = 0.5 * (s.wing_rate_right + wing_rate_right), 0.5 * (s.wing_rate_left + wing_rate_left)
+            mid_r, mid_l = 0.5 * (start_r + wing_rate_right), 0.5 * (start_l + wing_rate_left)
         else:
             mid_r, mid_l = float(wing_rates_mid[0]), float(wing_rates_mid[1])
-        rates = ((s.wing_rate_right, s.wing_rate_left), (mid_r, mid_l), (wing_rate_right, wing_rate_left))
+        rates = ((start_r, start_l), (mid_r, mid_l), (wing_rate_right, wing_rate_left))
         if self._viscous == 0.0 and self._coulomb == 0.0:
             roll, momentum = rk4_momentum_step(derivs=lambda mom, stage: derivs(mom, *rates[stage]), roll=s.roll,
                                                momentum=s.momentum, h=dt)

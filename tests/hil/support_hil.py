@@ -31,22 +31,24 @@ def _serve(conn, port: str, c_star: float, stroke_duration: float, i_star: float
     conn.send(("ready", rig.pty_path))
     try:
         while True:
-            command, _ = conn.recv()
+            command, args = conn.recv()
             if command == "recentre":
                 rig.recentre()
                 conn.send(True)
-            elif command == "setpoints":
+            elif command == "setpoints":  # from index args on: the lock is held briefly, the rig keeps real time
                 with rig._lock:
-                    log = [(t, sp.right, sp.left) for t, _, sp in rig.setpoint_log]
-                conn.send(log)
+                    log = rig.setpoint_log[args or 0:]
+                conn.send([(t, sp.right, sp.left) for t, _, sp in log])
             elif command == "playout":
                 with rig._lock:
-                    conn.send(dict(log=list(rig.playout_log), late=[servo.late for servo in rig.servos]))
+                    log, late = rig.playout_log[args or 0:], [servo.late for servo in rig.servos]
+                conn.send(dict(log=log, late=late))
             elif command == "state":
                 with rig._lock:
                     s = rig.sim.state
                     conn.send(dict(roll=s.roll, roll_rate=s.roll_rate, wings=tuple(rig.wings), steps=rig.steps,
-                                   overruns=rig.overruns, status=int(rig.status)))
+                                   overruns=rig.overruns, status=int(rig.status), setpoints=len(rig.setpoint_log),
+                                   late=sum(servo.late for servo in rig.servos)))
             elif command == "replug":
                 rig.replug()  # a device restart: the pty goes away and comes back, the rig powers up again
                 conn.send(True)
@@ -88,20 +90,21 @@ class RigProcess(ChildDevice):
         self.wait_ready(20.0)
         assert os.path.exists(port)
 
-    def _call(self, command: str):
-        return self.call(command, timeout=10.0)
+    def _call(self, command: str, args=None):
+        return self.call(command, args, timeout=10.0)
 
     def recentre(self) -> None:
         self._call("recentre")
 
-    def setpoints(self) -> list[tuple[float, float, float]]:
-        """(arrival time [s], right [rad], left [rad]) of every SETPOINT the emulated rig applied."""
-        return self._call("setpoints")
+    def setpoints(self, since: int = 0) -> list[tuple[float, float, float]]:
+        """(arrival time [s], right [rad], left [rad]) of every SETPOINT the emulated rig applied, from number
+        ``since`` on."""
+        return self._call("setpoints", since)
 
-    def playout(self) -> dict:
-        """``log``: (device arrival, device due time) [s] of every SETPOINT; ``late``: per servo, how many came
-        after their due time (protocol v2 playout, :class:`~rollflap_ros.emulators.rig.StreamServo`)."""
-        return self._call("playout")
+    def playout(self, since: int = 0) -> dict:
+        """``log``: (device arrival, device due time) [s] of every SETPOINT from number ``since`` on; ``late``: per
+        servo, how many came after their due time (protocol v2 playout, :class:`~rollflap_ros.emulators.rig.StreamServo`)."""
+        return self._call("playout", since)
 
     def state(self) -> dict:
         return self._call("state")

@@ -100,8 +100,8 @@ def fly(rig, driver, command_id: int, roll_deg: float):
     many setpoints came after their due time there (the wings held: the rig's StreamServo counts them)."""
     rig.recentre(driver)
     n = len(driver.results)
-    before = len(rig.emulator.setpoints()) if rig.emulator is not None else 0
-    late_before = sum(rig.emulator.playout()["late"]) if rig.emulator is not None else 0
+    counts = rig.emulator.state() if rig.emulator is not None else dict(setpoints=0, late=0)
+    before, late_before = counts["setpoints"], counts["late"]
     driver.commands.publish(RollCommand(id=command_id, roll_angle=math.radians(roll_deg), stroke_duration=0.1))
     assert driver.wait(lambda: len(driver.results) > n, 10.0), driver.process.output()
     result = driver.results.messages[-1]
@@ -115,14 +115,14 @@ def stream_stall(rig, *, before: int, late_before: int) -> tuple[float, int]:
     run of moving ones (a down-stroke and its return are one run), and the one before the first: a gap while the
     wings rest at the start pose changes nothing, a gap in mid-stroke makes the rig fly a chord of the planned
     motion."""
-    log = rig.emulator.setpoints()[before:]
+    log = rig.emulator.setpoints(before)
     moving = [k for k in range(1, len(log)) if log[k][1:] != log[k - 1][1:]]
     stroke = moving[:1]
     while stroke and stroke[-1] + 1 in moving:  # the first run of moving setpoints: the stroke (then the wings hold)
         stroke.append(stroke[-1] + 1)
     arrivals = [log[k][0] for k in ([stroke[0] - 1] + stroke if stroke else [])]
     gap = max((b - a for a, b in zip(arrivals, arrivals[1:])), default=0.0)
-    return gap, sum(rig.emulator.playout()["late"]) - late_before
+    return gap, rig.emulator.state()["late"] - late_before
 
 
 def test_flown_roll_matches_the_profiles_prediction(hil):
@@ -173,8 +173,8 @@ def test_a_cycles_rolls_are_read_at_the_down_strokes_and_the_returns_ends(hil):
     flown, refown = None, 0
     for attempt in range(ATTEMPTS):
         rig.recentre(driver)
-        before = len(rig.emulator.setpoints())
-        late_before = sum(rig.emulator.playout()["late"])
+        counts = rig.emulator.state()
+        before, late_before = counts["setpoints"], counts["late"]
         command_id = 500 + attempt
         driver.profiles.publish(cycle_profile(down, return_plan=back, command_id=command_id))
         flown = driver.result_for(command_id, 10.0)

@@ -1,0 +1,277 @@
+"""Hardware in the loop, issue 11's closed loop: FlyRoll goals through the driver and the emulated rig.
+
+planner_node and controller_node (both start from C* = 1, I* = 0) -> driver_node (lifecycle: configured and
+activated through its services; rig backend) -> pty -> the emulated rig
+(:class:`~rollflap_ros.emulators.rig.RigEmulator` in a process of its own, :class:`hil.support_hil.RigProcess`,
+hidden C* = 1.5, I* = 0.1, white noise of NOISE rad on its roll encoder) -> /roll_state. The goals and tolerances
+are those of the sim's DDS test (tests/test_controller_node.py, whose FlyRoll client ``Rig`` and goal check
+``_reached`` this test reuses), and what a goal achieved is judged from /roll_state as this test reads it after the
+result, never from the controller's own result alone.
+
+What the test asserts:
+
+- 30 deg (absolute, from the rig's power-up roll): reached, |30 deg - roll| <= 0.5 deg and |roll rate| <= 0.01 rad/s
+  on /roll_state after the result, in at most MOST_30 strokes. The rate /roll_state shows after each stroke falls:
+  the last is at most RATE_TOLERANCE and below the largest before it.
+- then 120 deg relative to the roll there: reached within 0.5 deg in at most MOST_120 strokes, at most
+  RATE_TOLERANCE after the last stroke.
+
+Why more strokes than on the sim (4 and 6, tests/test_controller_node.py): this rig runs in real time, and the body
+coasts while each cycle is fitted and planned, 3-7 s (a fit of about 1 s, a planner reload after the first, and a
+plan of 10-20 planner calls, published a lead of 1.5 planning times after its measurement). The first, wrong model
+leaves about -0.31 rad/s, on which the body coasts some 0.5 rad (ln(1 + k w t)/k, k = 2C*/(1 + 2I*)) before the
+second cycle, more than one cycle nets (0.54 rad at most); and while the first one or two fits are still off (C*
+1.64 after one cycle, 1.50 after four), a cycle leaves 0.01-0.06 rad/s, which carries the body a degree or more
+during the next one's planning. The cycle plans for that coast, and the goal is reached once a cycle leaves less
+than ``rate_tolerance``. Measured on a quiet 2-core machine: 30 deg in 3 strokes, 120 deg in 8 (one stalled).
+- every stroke the controller sent carried its planned return, and the driver flew it (status "flown", a finite
+  return roll, no setpoint clamped or rejected), with the wings back at the stroke-start pose after each goal.
+- A stroke whose setpoint stream stalled did not fly the planned cycle, and the loop needs a stroke more to mend it:
+  each such stroke raises its goal's stroke bound by one, and is reported. Stalled, at the emulated rig: a setpoint
+  later than its due time (played from its arrival), or an arrival gap of more than STALL between the stroke's
+  setpoints. Why not tests/hil/test_hil_roll.py's 6 ms: with the rig's 8 ms playout buffer a gap of g ms holds the
+  wings for about g - 8 ms and then plays g ms of the stroke in the 8 ms left, so a gap a little over the buffer
+  (common in a 0.4 s stroke and return streamed from Python) distorts a stroke by a few per cent, which the loop
+  mends on its way, while at STALL the wings hold half the gap and catch up at twice the planned speed (the torque
+  grows with its square).
+- More than MAX_STALLED stalled strokes in one goal: the rig did not fly the controller's cycles, so the loop cannot
+  be judged; the goal is canceled and the test skipped, saying so. A cycle nets the difference of a down-stroke and
+  a return that rolls the body back further than the down-stroke rolled it, so a down-stroke flown a fifth off
+  turns a cycle around, and a stream that keeps stalling makes the loop run away rather than converge.
+
+The rig is continuous (nothing re-centres the body between cycles); the driver flies each profile's planned return
+itself and then holds the stroke-start pose. Its ``watchdog_timeout`` is the longest it takes (10 s): the controller
+plans each cycle for seconds (a fit and a planner reload), and the wings must not be sent to the safe pose between
+cycles (on the rig's calibration the safe pose is the stroke-start pose, so the watchdog would not move them, but
+a calibration with another safe pose would).
+
+Load: the driver streams 500 setpoints a second from Python, and a stroke and its return last 0.4 s; every reader of
+its 500 Hz /roll_state and /joint_states costs the driver a send, so the driver client's own readers of those
+(unused here) are dropped once it is active.
+"""
+from __future__ import annotations
+
+import bisect
+import math
+import time
+
+import pytest
+
+from hil.driver_client import DriverClient, driver_args
+from hil.support_hil import RigProcess
+from support import REPO, NodeProcess, installed_executable
+from test_controller_node import RATE_TOLERANCE, Rig, _reached
+
+pytestmark = [pytest.mark.hil, pytest.mark.ros]
+TRUE_C, TRUE_I, NOISE = 1.5, 0.1, 0.0005  # the hidden model; encoder noise [rad] as tests/hil/test_hil_campaign.py
+CALIBRATION = str(REPO / "launch_scripts" / "calibration" / "rig.yaml")
+DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION, settle_time=0.05, watchdog_timeout=10.0)
+# s of rig time after a stroke's result at which its residual rate is read: the controller's own CYCLE_MARGIN.
+AFTER_RESULT = 0.05
+# s: an arrival gap between a stroke's setpoints at the rig that the 8 ms playout buffer does not hide: the wings
+# hold for about half of it, then catch up at about twice the planned speed (see the module docstring).
+STALL = 0.015
+MOST_30, MOST_120 = 6, 10  # strokes, without a stall (see the module docstring)
+MAX_STALLED = 2  # stalled strokes in one goal beyond which it is not judged (see the module docstring)
+GOAL_TIMEOUT = 120.0  # s
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+class FlyRig(Rig):
+    """The sim test's view of the running nodes, and for each of the controller's StrokeResults the first
+    /roll_state stamped AFTER_RESULT after it (``residual``, by command id), kept as it comes: the view keeps only the
+    last 40 s of states, less than a goal takes."""
+
+    def __init__(self, context) -> None:
+        self.residual: dict = {}
+        self._judged = 0  # results given their residual state so far
+        self.setpoint_log: list = []  # the emulated rig's logs, as fetched so far (_rig_logs)
+        self.playout_log: list = []
+        super().__init__(context)
+
+    def _keep(self, into: list, *, ours: bool = False):
+        keep = super()._keep(into, ours=ours)
+        if into is not self.states:
+            return keep
+
+        def keep_state(msg) -> None:
+            keep(msg)
+            while self._judged < len(self.results):
+                result = self.results[self._judged][1]
+                if _stamp(msg) < _stamp(result) + AFTER_RESULT:
+                    break
+                self.residual[result.command_id] = msg
+                self._judged += 1
+        return keep_state
+
+
+@pytest.fixture(scope="module")
+def hil(tmp_path_factory):
+    import rclpy
+
+    logs = tmp_path_factory.mktemp("hil_fly")
+    started = time.monotonic()
+    # The planner and the controller need no rig to start: they start while the rig's child process comes up.
+    processes = [
+        NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0",
+                     "-p", "stroke_duration:=0.1"], logs / "planner.log", cwd=REPO),
+        # Debug: its log says, cycle by cycle, what it planned, what the rig flew and what it fitted.
+        NodeProcess([installed_executable("controller_node"), "--ros-args", "--log-level", "roll_controller:=debug"],
+                    logs / "controller.log", cwd=REPO),
+    ]
+    emulator = None
+    context = rclpy.context.Context()
+    rclpy.init(context=context)
+    driver = None
+    try:
+        emulator = RigProcess(str(logs / "rig-tty"), c_star=TRUE_C, i_star=TRUE_I, roll_noise=NOISE, noise_seed=18)
+        processes.append(NodeProcess(driver_args(port=emulator.port, **DRIVER), logs / "driver.log", cwd=REPO))
+        driver = DriverClient(context, processes[2])
+        for sub in list(driver.node.subscriptions):  # see the module docstring ("Load")
+            if sub.topic_name in ("/roll_state", "/joint_states"):
+                driver.node.destroy_subscription(sub)
+        assert driver.transition("configure"), processes[2].output()
+        assert driver.transition("activate"), processes[2].output()
+        # The controller's profiles reach the driver only once its publisher matched: the driver counts the matched
+        # publishers of downstroke_profile (the planner, the controller, the driver client) in /diagnostics.
+        assert driver.wait(lambda: int(driver.diag_value("profile_publishers", "0")) >= 3, 30.0), driver.diag()
+        view = FlyRig(context)
+        view.processes, view.driver, view.emulator = processes, driver, emulator
+        assert view.client.wait_for_server(timeout_sec=60.0), [p.output() for p in processes]
+        assert view.spin_until(lambda: len(view.states) > 10, timeout=15.0), processes[2].output()
+        print(f"\nHIL fly: nodes and rig up in {time.monotonic() - started:.1f} s")
+        yield view
+    finally:
+        if driver is not None:
+            driver.transition("deactivate")
+            driver.close()
+        rclpy.try_shutdown(context=context)
+        for process in processes:
+            process.stop()
+        if emulator is not None:
+            emulator.stop()
+
+
+def _residual_rates(hil, profiles) -> list[float]:
+    """|roll rate| [rad/s] on the /roll_state this test read, AFTER_RESULT after each profile's StrokeResult (the
+    rig's measurement, at the moment the controller judges the cycle by)."""
+    assert hil.spin_until(lambda: all(p.command_id in hil.residual for p in profiles), timeout=5.0), \
+        "no /roll_state after a stroke's result"
+    return [abs(hil.residual[p.command_id].roll_rate) for p in profiles]
+
+
+def _rig_logs(hil) -> tuple[list, list]:
+    """The emulated rig's setpoint and playout logs, fetched since the last call only: the child holds its rig's
+    lock while it copies them, and a whole log copied mid-stroke would stall the rig."""
+    hil.setpoint_log += hil.emulator.setpoints(len(hil.setpoint_log))
+    hil.playout_log += hil.emulator.playout(len(hil.playout_log))["log"]
+    return hil.setpoint_log, hil.playout_log
+
+
+def _stalls(hil, profiles, *, since: float) -> list[tuple[float, int]]:
+    """Per profile: (longest arrival gap [s], setpoints later than their due time) of its stroke's setpoints at the
+    emulated rig (the run of setpoints that moved the wings, and the one before it); ``since``: host monotonic time
+    [s] before the goal. The emulated rig stamps arrivals on the host's monotonic clock; the StrokeResults (ROS
+    time) end each stroke's part of its log."""
+    log, playout = _rig_logs(hil)
+    times = [t for t, _, _ in log]  # arrival order
+    to_monotonic = time.monotonic() - time.time()  # the driver's ROS clock is the system clock
+    results = {r.command_id: r for _, r in hil.results}
+    out, begin = [], since
+    for p in profiles:
+        end = _stamp(results[p.command_id]) + to_monotonic
+        runs: list[list[int]] = []  # runs of setpoints that move the wings; the stroke and its return are the longest
+        for k in range(max(bisect.bisect_left(times, begin), 1), bisect.bisect_right(times, end)):
+            if log[k][1:] != log[k - 1][1:]:
+                if runs and runs[-1][-1] == k - 1:
+                    runs[-1].append(k)
+                else:
+                    runs.append([k - 1, k])
+        stroke = max(runs, key=len, default=[])
+        arrivals = [log[k][0] for k in stroke]
+        gap = max((b - a for a, b in zip(arrivals, arrivals[1:])), default=math.inf)
+        late = sum(arrival > due for arrival, due in (playout[k] for k in stroke))
+        out.append((gap, late))
+        begin = end
+    return out
+
+
+def _flew_every_return(hil, profiles, strokes: int) -> None:
+    assert len(profiles) == strokes
+    results = {r.command_id: r for _, r in hil.results}
+    for p in profiles:
+        assert p.return_duration_right > 0.0 and p.return_duration_left > 0.0
+        flown = results[p.command_id]
+        assert flown.status == "flown" and flown.servo_model == "hardware", flown
+        assert math.isfinite(flown.return_roll) and math.isfinite(flown.return_roll_rate), flown
+        assert flown.setpoints_clamped == 0 and flown.setpoints_rejected == 0, flown
+    _, _, wing_right, wing_left = hil.roll_now()
+    # The return ends at the stroke-start pose, where the rig's servos report the wings.
+    assert abs(wing_right) < 1e-3 and abs(wing_left) < 1e-3, (wing_right, wing_left)
+
+
+def _stalled(stalls: list[tuple[float, int]]) -> int:
+    return sum(gap > STALL or late > 0 for gap, late in stalls)
+
+
+def _not_judged(name: str, stalls: list[tuple[float, int]]) -> None:
+    pytest.skip(f"{name}: the setpoint stream stalled in {_stalled(stalls)} of {len(stalls)} strokes (longest gap "
+                f"[ms], late setpoints: {[(round(g * 1e3, 1), n) for g, n in stalls]}): the machine is too loaded "
+                f"for the rig to fly the controller's cycles")
+
+
+def _fly(hil, name: str, *, target: float, most: int, **goal) -> tuple:
+    """Fly one goal and check that it reached ``target`` [rad] within ``most`` strokes and one more per stalled
+    stroke; its feedback, profiles and residual rates. A goal with more than MAX_STALLED stalled strokes is canceled
+    and the test skipped: the rig did not fly the controller's cycles, so the loop cannot be judged."""
+    started = time.monotonic()
+    first = len(hil.profiles)
+    arrived: list = []
+    # Beyond most + MAX_STALLED strokes the goal has failed, or is not judged: the controller stops there.
+    handle = hil.send(feedback=arrived, max_strokes=most + MAX_STALLED, **goal)
+    future = handle.get_result_async()
+    stalls: list = []
+    while not future.done():
+        assert time.monotonic() - started < GOAL_TIMEOUT, f"no result within {GOAL_TIMEOUT} s"
+        hil.executor.spin_once(timeout_sec=0.02)
+        done = {r.command_id for _, r in hil.results}
+        flown = [p for _, p in hil.profiles[first:] if p.command_id in done]
+        if len(flown) > len(stalls):  # between two strokes: the rig's log is read while its wings rest
+            stalls = _stalls(hil, flown, since=started)
+            if _stalled(stalls) > MAX_STALLED:
+                handle.cancel_goal_async()
+                hil.spin_until(future.done, timeout=30.0)
+                _not_judged(name, stalls)
+    answer = future.result()
+    feedback = [f for _, f in arrived]
+    profiles = [p for _, p in hil.profiles[first:]]
+    stalls = _stalls(hil, profiles, since=started)
+    if _stalled(stalls) > MAX_STALLED:
+        _not_judged(name, stalls)
+    roll, _, _, _ = hil.roll_now()
+    rates = _residual_rates(hil, profiles)
+    strokes = "; ".join(f"{f.stroke}: roll {math.degrees(f.roll):+.2f} deg, rate {f.roll_rate:+.4f} rad/s, "
+                        f"C* {f.c_star_estimate:.3f}, I* {f.i_star_estimate:.3f}" for f in feedback)
+    print(f"\nHIL fly {name}: {answer.result.reason!r} after {answer.result.strokes} strokes in "
+          f"{time.monotonic() - started:.1f} s, error on /roll_state {math.degrees(target - roll):+.3f} deg, "
+          f"|rate| after each stroke on /roll_state {[round(r, 4) for r in rates]} rad/s; {_stalled(stalls)} "
+          f"stalled (longest gap [ms], late setpoints: {[(round(g * 1e3, 1), n) for g, n in stalls]}); "
+          f"feedback {strokes}")
+    _reached(hil, answer, feedback, target=target, most=most + _stalled(stalls))
+    _flew_every_return(hil, profiles, answer.result.strokes)
+    return feedback, profiles, rates
+
+
+def test_30_then_120_deg_goals_on_the_emulated_rig_are_reached_within_half_a_degree_and_the_rate_falls(hil):
+    _, _, rates = _fly(hil, "30 deg", target=math.radians(30.0), most=MOST_30, target_roll=math.radians(30.0))
+    assert rates[-1] <= RATE_TOLERANCE and (len(rates) == 1 or rates[-1] < max(rates[:-1])), rates
+
+    start, _, _, _ = hil.roll_now()
+    _, _, rates = _fly(hil, "120 deg relative", target=start + math.radians(120.0), most=MOST_120,
+                       target_roll=math.radians(120.0), relative=True)
+    assert rates[-1] <= RATE_TOLERANCE, rates
+    assert hil.driver.state() == "active"  # (its service call also takes the driver's queued /diagnostics)
+    print(f"HIL fly: driver {hil.driver.diag()[1]!r}, rig {hil.emulator.state()}")
