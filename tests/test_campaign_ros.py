@@ -62,7 +62,40 @@ def residual(document: dict) -> float:
     return sum(rates) / len(rates)
 
 
-def test_mismatched_model_identified_from_a_campaign_and_the_residual_rate_drops(start_process, tmp_path, capsys):
+def planner_reaches_the_rig(context) -> None:
+    """Probe commands until one is flown: a restarted planner's profiles reach the sim only once its publisher has
+    matched the sim's reader (a reliable message published before that is lost, and the campaign records its trial
+    as a timeout: one CI run lost the first trial so)."""
+    import rclpy
+
+    from rollflap_ros.messages import RELIABLE_QOS
+    from rollflap_ros.msg import RollCommand, StrokeResult
+
+    node = rclpy.create_node("planner_probe", context=context)
+    executor = rclpy.executors.SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    results: list = []
+    try:
+        node.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
+        commands = node.create_publisher(RollCommand, "/roll_command", RELIABLE_QOS)
+        for attempt in range(10):
+            deadline = time.monotonic() + 2.0
+            while commands.get_subscription_count() == 0 and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            commands.publish(RollCommand(id=900 + attempt, roll_angle=math.radians(5.0), stroke_duration=0.1))
+            deadline = time.monotonic() + 2.0
+            while not any(r.command_id == 900 + attempt for r in results) and time.monotonic() < deadline:
+                executor.spin_once(timeout_sec=0.05)
+            if any(r.command_id == 900 + attempt for r in results):
+                return
+        raise AssertionError("the restarted planner's profiles never reached the sim")
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
+
+
+def test_mismatched_model_identified_from_a_campaign_and_the_residual_rate_drops(start_process, tmp_path, capsys,
+                                                                                 ros_context):
     planner = start_process([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0"],
                             name="planner")
     start_process([installed_executable("sim_node"), "--ros-args", *SIM], name="sim")
@@ -105,6 +138,7 @@ def test_mismatched_model_identified_from_a_campaign_and_the_residual_rate_drops
     planner.stop()
     start_process([installed_executable("planner_node"), "--ros-args", "--params-file", str(params)],
                   name="planner-identified")
+    planner_reaches_the_rig(ros_context)
     after = campaign({"roll_deg": ROLLS, "rest": 0.2}, tmp_path / "after", tmp_path, capsys)
     assert after["n_flown"] == 6
     assert after["prediction_model"] is not None

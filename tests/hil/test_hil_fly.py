@@ -12,9 +12,9 @@ What the test asserts:
 
 - 30 deg (absolute, from the rig's power-up roll): reached, |30 deg - roll| <= 0.5 deg and |roll rate| <= 0.01 rad/s
   on /roll_state after the result, in at most MOST_30 strokes. The rate /roll_state shows after each stroke falls:
-  the last is at most RATE_TOLERANCE and below the largest before it.
-- then 120 deg relative to the roll there: reached within 0.5 deg in at most MOST_120 strokes, at most
-  RATE_TOLERANCE after the last stroke.
+  the last is at most HIL_RATE (the controller's rate_tolerance here, 0.01 rad/s) and below the largest before it.
+- then 120 deg relative to the roll there: reached within 0.5 deg in at most MOST_120 strokes, at most HIL_RATE
+  after the last stroke.
 
 Why more strokes than on the sim (4 and 6, tests/test_controller_node.py): this rig runs in real time, and the body
 coasts while each cycle is fitted and planned, 3-7 s (a fit of about 1 s, a planner reload after the first, and a
@@ -60,7 +60,7 @@ import pytest
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from support import REPO, NodeProcess, installed_executable
-from test_controller_node import RATE_TOLERANCE, Rig, _reached
+from test_controller_node import Rig, _reached
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 TRUE_C, TRUE_I, NOISE = 1.5, 0.1, 0.0005  # the hidden model; encoder noise [rad] as tests/hil/test_hil_campaign.py
@@ -74,6 +74,10 @@ STALL = 0.015
 MOST_30, MOST_120 = 6, 10  # strokes, without a stall (see the module docstring)
 MAX_STALLED = 2  # stalled strokes in one goal beyond which it is not judged (see the module docstring)
 GOAL_TIMEOUT = 120.0  # s
+# The controller's rate_tolerance here [rad/s] (its default 0.005 on the sim): a cycle on this real-time rig leaves
+# 0.001-0.05 rad/s however good the model (the stream's timing, the coast over the next cycle's planning), so
+# 0.005 is met by chance and the loop dithers about the target (12 strokes in one run, the body within 0.6 deg).
+HIL_RATE = 0.01
 
 
 def _stamp(msg) -> float:
@@ -119,8 +123,8 @@ def hil(tmp_path_factory):
         NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0",
                      "-p", "stroke_duration:=0.1"], logs / "planner.log", cwd=REPO),
         # Debug: its log says, cycle by cycle, what it planned, what the rig flew and what it fitted.
-        NodeProcess([installed_executable("controller_node"), "--ros-args", "--log-level", "roll_controller:=debug"],
-                    logs / "controller.log", cwd=REPO),
+        NodeProcess([installed_executable("controller_node"), "--ros-args", "-p", f"rate_tolerance:={HIL_RATE}",
+                     "--log-level", "roll_controller:=debug"], logs / "controller.log", cwd=REPO),
     ]
     emulator = None
     context = rclpy.context.Context()
@@ -267,11 +271,11 @@ def _fly(hil, name: str, *, target: float, most: int, **goal) -> tuple:
 
 def test_30_then_120_deg_goals_on_the_emulated_rig_are_reached_within_half_a_degree_and_the_rate_falls(hil):
     _, _, rates = _fly(hil, "30 deg", target=math.radians(30.0), most=MOST_30, target_roll=math.radians(30.0))
-    assert rates[-1] <= RATE_TOLERANCE and (len(rates) == 1 or rates[-1] < max(rates[:-1])), rates
+    assert rates[-1] <= HIL_RATE and (len(rates) == 1 or rates[-1] < max(rates[:-1])), rates
 
     start, _, _, _ = hil.roll_now()
     _, _, rates = _fly(hil, "120 deg relative", target=start + math.radians(120.0), most=MOST_120,
                        target_roll=math.radians(120.0), relative=True)
-    assert rates[-1] <= RATE_TOLERANCE, rates
+    assert rates[-1] <= HIL_RATE, rates
     assert hil.driver.state() == "active"  # (its service call also takes the driver's queued /diagnostics)
     print(f"HIL fly: driver {hil.driver.diag()[1]!r}, rig {hil.emulator.state()}")
