@@ -94,16 +94,20 @@ def _serve(conn, kind: str, port: str, options: dict) -> None:
             elif command == "state":
                 with emu._lock:
                     conn.send(_state(kind, emu))
+            # A fault answers with the length of the device's log at the fault, taken under the device's lock: the
+            # setpoints logged from that index on came after it (a driver that re-arms within a millisecond may
+            # already stream by the time another command could ask).
             elif command == "unplug":
                 emu.unplug()
-                conn.send(True)
+                with emu._lock:  # nothing can arrive on a pulled cable
+                    conn.send(len(_received(kind, emu)))
             elif command == "replug":  # a USB device comes back: a new pty, the device powered up
                 emu.replug()
                 conn.send(True)
             elif command == "restart":  # the device resets in place, the port stays (a UART controller's reset)
                 with emu._lock:
                     emu.on_power_up()
-                conn.send(True)
+                    conn.send(len(_received(kind, emu)))
             elif command == "inject":  # bytes from the device to the host, as fast as the pty takes them
                 sent = 0
                 for chunk in args:

@@ -63,15 +63,13 @@ def fly_long(client, dev, profiles, command_id: int) -> None:
 
 
 def cut_and_check(client, dev, results, profiles, figures, *, cut, restore, command_id: int):
-    """Fly a long stroke, ``cut()`` it in mid-stroke, ``restore()``; the cut stroke must be reported interrupted,
-    streaming must resume, a new stroke must be flown. Returns the index into the device's log where its new session
-    starts, and what went wrong (every check is made, so that one report shows all of it)."""
+    """Fly a long stroke, ``cut()`` it in mid-stroke (``cut`` returns the device log's length at the fault),
+    ``restore()``; the cut stroke must be reported interrupted, streaming must resume, a new stroke must be flown.
+    Returns the index into the device's log where its new session starts, and what went wrong (every check is made,
+    so that one report shows all of it)."""
     problems = []
     fly_long(client, dev, profiles, command_id)
-    cut()
-    # The emulator applies a cut under its lock before it answers: every setpoint logged from here on is one the
-    # device took after the fault (a driver that re-arms quickly may already stream within the pause below).
-    mark = len(dev.received())
+    mark = cut()  # the device log's length at the fault: every setpoint from this index on came after it
     figures.add("faults_injected")
     client.wait(lambda: False, 0.5)
     restore()

@@ -42,7 +42,7 @@ def test_each_node_exits_cleanly_on_sigint_sigint_twice_and_sigterm_and_the_driv
         driver = driver_args(port=rig.port, backend="rig", baud=BAUD["rig"], calibration_file=str(CAL_DIR / "rig.yaml"),
                              # Twelve processes share two cores here: a test publisher stalled past a short watchdog
                              # would send the wings home by itself, and this test is about the signals.
-                             watchdog_timeout=1.0, settle_time=0.05, handshake_timeout=3.0)
+                             watchdog_timeout=2.0, settle_time=0.05, handshake_timeout=3.0)
         started[(way, "driver")] = processes(driver[:2] + ["-r", f"__node:=driver_{way}"] + driver[2:],
                                              name=f"driver_{way}")
     client = peer("signal_client")
@@ -58,15 +58,25 @@ def test_each_node_exits_cleanly_on_sigint_sigint_twice_and_sigterm_and_the_driv
                        60.0), {k: p.output()[-500:] for k, p in started.items()}
     held = (0.6, 0.4)
 
-    def stream(seconds: float, until=lambda: False) -> bool:
-        deadline = time.monotonic() + seconds
-        while time.monotonic() < deadline and not until():
+    def stream(seconds: float, until=lambda: False, every: int = 1) -> bool:
+        """Publish ``held`` every 10 ms for up to ``seconds``, asking ``until()`` at every ``every``-th message."""
+        deadline, sent = time.monotonic() + seconds, 0
+        while time.monotonic() < deadline and not (sent % every == 0 and until()):
             wings.publish(JointState(name=["right_wing_flap", "left_wing_flap"], position=list(held)))
+            sent += 1
             client.sleep(0.01)
         return until()
 
-    assert stream(15.0, lambda: all(rig_wings_at(rig, held) for rig in rigs.values())), \
-        {way: rig.state()["wings"] for way, rig in rigs.items()}
+    # Each rig must have had the streamed pose once. Twelve processes and three 1 kHz emulators share two cores here,
+    # so a driver may miss the stream for a while and park (a CI run found all three parking at once after 15 s):
+    # that is the watchdog working, not what this test is about, so a rig that had the pose stays counted.
+    reached = set()
+
+    def all_reached() -> bool:
+        reached.update(way for way, rig in rigs.items() if way not in reached and rig_wings_at(rig, held))
+        return len(reached) == len(rigs)
+
+    assert stream(30.0, all_reached, every=10), (reached, {way: rig.state()["wings"] for way, rig in rigs.items()})
     for k in range(2):
         for (way, kind), process in started.items():
             if k < len(WAYS[way]):
