@@ -35,7 +35,8 @@ Timing (:mod:`rollflap_ros.control.timing`). The body coasts on while a cycle is
 each cycle is planned for the state the controller's model predicts a lead of rig time (roll_state stamps) after its
 measurement, and published when roll_state reaches that time less the rig's measured start delay; a plan that misses
 its start is planned again, at most 3 times. The samples of each cycle, from just before its wings move to just after
-its result, are what the estimator is given; the fit runs before the next measurement.
+its result, are what the estimator is given; the fit runs before the next measurement, and leaves out a cycle whose
+samples the model cannot explain (``cycles_left_out`` in /diagnostics, and a warning).
 
 Relative goals are measured from the roll of the latest ``roll_state`` when the goal is accepted. The controller's
 estimates persist across goals and are reset to ``c_star``/``i_star``/``u_star`` when one of those (or
@@ -470,7 +471,11 @@ class ControllerNode(Node):
             try:
                 estimator.add(t=columns[:, 0], roll=columns[:, 1], wing_right=columns[:, 2],
                               wing_left=columns[:, 3], roll_rate=columns[:, 4])
+                rejected = estimator.rejected
                 estimator.update()
+                if estimator.rejected > rejected:
+                    self.get_logger().warning(f"cycle {command_id}: a cycle the model cannot explain was left out "
+                                              f"of the fit: {estimator.note}")
             except Exception as problem:  # noqa: BLE001 - a failed fit keeps the estimates; the goal flies on
                 with self._cond:
                     self._counts["internal_errors"] += 1
@@ -620,6 +625,7 @@ class ControllerNode(Node):
         with self._cond:
             counts = dict(self._counts)
             estimates, note = self._estimator.estimates, self._estimator.note
+            rejected = self._estimator.rejected
             flying = self._flying.locked()
         problems = []
         if counts["internal_errors"]:
@@ -630,7 +636,7 @@ class ControllerNode(Node):
                  else DiagnosticStatus.OK)
         values = [*counts.items(), ("goal_active", flying), ("c_star_estimate", estimates.c_star),
                   ("i_star_estimate", estimates.i_star), ("u_star_estimate", estimates.u_star),
-                  ("estimates_note", note), ("adapt", self._values["adapt"])]
+                  ("cycles_left_out", rejected), ("estimates_note", note), ("adapt", self._values["adapt"])]
         status = DiagnosticStatus(level=level, name=DIAGNOSTICS_NAME, hardware_id="roll_controller",
                                   message="; ".join(problems) if problems else "ok",
                                   values=[KeyValue(key=k, value=str(v)) for k, v in values])

@@ -80,3 +80,39 @@ def kinks_of_return(*, duration_right, duration_left):
 
 
 DEG = math.pi / 180.0
+
+
+def _scaled(motion, scale: float):
+    return lambda t: tuple(tuple(scale * x for x in wing) for wing in motion(t))
+
+
+def fly_cycle(cycle, *, roll: float, roll_rate: float, c_star: float, i_star: float, down_duration: float,
+              sample_rate: float, sweep_scale: float = 1.0):
+    """Fly a planned cycle (:func:`rollflap_ros.control.cycle.plan_cycle`: its down-stroke of ``down_duration`` s,
+    then its return) from (roll [rad], roll_rate [rad/s]); the end state and the samples a rig would publish (dict of
+    t [s], roll [rad], wing_right, wing_left [rad]) with 10 samples of rest before and after.
+
+    ``sweep_scale`` flies every wing angle that many times larger than the samples report (a servo that overshoots
+    what its feedback says; 1: as planned)."""
+    from rollflap_ros.control.cycle import return_stroke
+
+    down, back = cycle.down, return_stroke(cycle)
+    (r1, v1), (t1, q1, _, a1, b1) = fly(
+        c_star=c_star, i_star=i_star, duration=down_duration, roll=roll, roll_rate=roll_rate, sample_rate=sample_rate,
+        motion=_scaled(down_motion(sweep_right=down.sweep_right, sweep_left=down.sweep_left,
+                                   peak_right=down.peak_right, peak_left=down.peak_left, duration=down_duration),
+                       sweep_scale),
+        kinks=kinks_of_down(peak_right=down.peak_right, peak_left=down.peak_left, duration=down_duration))
+    (r2, v2), (t2, q2, _, a2, b2) = fly(
+        c_star=c_star, i_star=i_star, duration=back.duration, roll=r1, roll_rate=v1, sample_rate=sample_rate,
+        motion=_scaled(return_motion(sweep_right=back.sweep_right, sweep_left=back.sweep_left,
+                                     duration_right=back.duration_right, duration_left=back.duration_left),
+                       sweep_scale),
+        kinks=kinks_of_return(duration_right=back.duration_right, duration_left=back.duration_left))
+    rest = np.arange(1, 11) / sample_rate
+    before = rest - rest[-1] - 1.0 / sample_rate
+    samples = dict(t=np.concatenate([before, t1, down_duration + t2[1:], down_duration + back.duration + rest]),
+                   roll=np.concatenate([roll + roll_rate * before, q1, q2[1:], r2 + v2 * rest]),
+                   wing_right=np.concatenate([np.zeros(10), a1, a2[1:], np.zeros(10)]) / sweep_scale,
+                   wing_left=np.concatenate([np.zeros(10), b1, b2[1:], np.zeros(10)]) / sweep_scale)
+    return (r2, v2), samples

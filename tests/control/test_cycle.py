@@ -11,37 +11,14 @@ import math
 import numpy as np
 import pytest
 
-from paper_rig import DEG, down_motion, fly, kinks_of_down, kinks_of_return, return_motion
+from paper_rig import DEG, fly_cycle
 from rollflap_ros.control.adaptation import OnlineIdentification
-from rollflap_ros.control.cycle import coast, plan_cycle, return_stroke
+from rollflap_ros.control.cycle import coast, plan_cycle
 from rollflap_ros.model.inverse import RollPlanner
 from rollflap_ros.model.params import ModelParams
 
 T_F, T_RETURN, RATE = 0.1, 0.3, 500.0
 HIDDEN = ModelParams(c_star=1.5, i_star=0.1)
-
-
-def _fly_cycle(cycle, roll, roll_rate):
-    """Fly a planned cycle on the paper rig; return the end state and the samples the rig would publish."""
-    down = cycle.down
-    (r1, v1), (t1, q1, _, a1, b1) = fly(
-        c_star=HIDDEN.c_star, i_star=HIDDEN.i_star, duration=T_F, roll=roll, roll_rate=roll_rate, sample_rate=RATE,
-        motion=down_motion(sweep_right=down.sweep_right, sweep_left=down.sweep_left, peak_right=down.peak_right,
-                           peak_left=down.peak_left, duration=T_F),
-        kinks=kinks_of_down(peak_right=down.peak_right, peak_left=down.peak_left, duration=T_F))
-    back = return_stroke(cycle)
-    (r2, v2), (t2, q2, _, a2, b2) = fly(
-        c_star=HIDDEN.c_star, i_star=HIDDEN.i_star, duration=back.duration, roll=r1, roll_rate=v1, sample_rate=RATE,
-        motion=return_motion(sweep_right=back.sweep_right, sweep_left=back.sweep_left,
-                             duration_right=back.duration_right, duration_left=back.duration_left),
-        kinks=kinks_of_return(duration_right=back.duration_right, duration_left=back.duration_left))
-    rest = np.arange(1, 11) / RATE
-    samples = dict(t=np.concatenate([rest - rest[-1] - 1.0 / RATE, t1, T_F + t2[1:], T_F + back.duration + rest]),
-                   roll=np.concatenate([roll + roll_rate * (rest - rest[-1] - 1.0 / RATE), q1, q2[1:],
-                                        r2 + v2 * rest]),
-                   wing_right=np.concatenate([np.zeros(10), a1, a2[1:], np.zeros(10)]),
-                   wing_left=np.concatenate([np.zeros(10), b1, b2[1:], np.zeros(10)]))
-    return (r2, v2), samples
 
 
 def _closed_loop(target, max_cycles):
@@ -56,7 +33,8 @@ def _closed_loop(target, max_cycles):
         cycle = plan_cycle(plan_down=lambda r: planner.plan(roll=r, stroke_duration=T_F), params=estimates,
                            stroke_duration=T_F, error=target - roll, roll_rate=rate, return_duration=T_RETURN)
         assert cycle.feasible, cycle.reason
-        (roll, rate), samples = _fly_cycle(cycle, roll, rate)
+        (roll, rate), samples = fly_cycle(cycle, roll=roll, roll_rate=rate, c_star=HIDDEN.c_star, i_star=HIDDEN.i_star,
+                                          down_duration=T_F, sample_rate=RATE)
         samples["roll"] = samples["roll"] + noise.normal(0.0, 0.01 * DEG, samples["roll"].size)  # the encoder
         adaptation.add(**samples)
         estimates = adaptation.update()
