@@ -69,8 +69,8 @@ DRIVER_PARAMS = (
     ParamSpec("silence_timeout", 0.3, "no byte from the device for this long reports it silent", "s", 0.01, 10.0),
     ParamSpec("telemetry_rate", 500, "telemetry rate asked of the rig microcontroller (backend rig)", "Hz",
               1, 10000),
-    ParamSpec("result_delay", 0.03, "after a stroke, wait this long for the telemetry of its end before reporting "
-              "the result", "s", 0.0, 1.0),
+    ParamSpec("result_delay", 0.03, "after a stroke's end at the device (its planned end plus the device's playout "
+              "delay), wait this long for the telemetry of its end before reporting the result", "s", 0.0, 1.0),
 )
 BACKEND_CLASSES: dict[str, type[ServoBackend]] = {"maestro": MaestroBackend, "dynamixel": DynamixelBackend,
                                                   "rig": RigBackend}

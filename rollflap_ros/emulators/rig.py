@@ -6,7 +6,7 @@ Wall time only decides how many steps are due; the telemetry timestamp is the de
 
 The wing servos (:class:`StreamServo`) play the setpoint stream as the firmware does (docs/rig-protocol.md,
 "Setpoint playout"): :class:`~rollflap_ros.hardware.clock_map.ClockMap` maps each SETPOINT's host sample time to device time, the setpoint is due
-``servo_delay`` (8 ms) after that, and the wing moves in a straight line from one due setpoint to the next, at most
+``servo_delay`` (20 ms) after that, and the wing moves in a straight line from one due setpoint to the next, at most
 ``servo_max_speed`` (100 rad/s). Why this model and not another: docs/measurements.md.
 
 Use: ``rollflap emulate --backend rig`` (or ``python -m rollflap_ros.emulators.rig``) prints the pty's path for the

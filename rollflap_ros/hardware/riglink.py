@@ -52,7 +52,7 @@ SYNC = b"\xa5\x5a"
 PROTOCOL_VERSION = 2  # v2: SETPOINT carries the host sample time (v1: none); HELLO is version-independent
 # Protocol v2's playout delay [s]: a SETPOINT is due this long after its host sample time on the device's clock
 # (docs/rig-protocol.md, "Setpoint playout"), so the rig's state at a setpoint's instant is stamped this much later.
-PLAYOUT_DELAY = 0.008
+PLAYOUT_DELAY = 0.020
 MAX_PAYLOAD = 64
 _HEAD = struct.Struct("<2sBBHB")
 _CRC = struct.Struct("<H")

@@ -16,15 +16,16 @@ by sending nothing. Every setpoint passes the backend's limiter (angle and speed
 
 What becomes of each stroke (:class:`~rollflap_ros.domain.outcome.StrokeOutcome`, one per stroke, never none):
 
-* FLOWN: it ran to its end and ``result_delay`` later its result is released by :meth:`SetpointStreamer.tick`. A
-  stroke whose ticket plans a return stroke ends with the return. Its rolls are read where the sim reads them, at
-  the stroke's own instants: ``flown_roll`` and ``final_roll_rate`` at the down-stroke's end, ``return_roll`` (from
-  there) and ``return_roll_rate`` at the return's end (without a return both are NaN). Each instant is the planned
-  one on the host's clock (the stroke's first setpoint's sample time plus the planned durations) plus the
-  backend's :attr:`~rollflap_ros.hardware.backend.ServoBackend.playout_delay` (the rig plays each setpoint that
-  long after its sample time), and the roll and rate there are interpolated between the two telemetry frames
-  around it, by the time each frame describes (:attr:`~rollflap_ros.hardware.backend.Telemetry.sampled`). The
-  stroke's start is read the same way. ``result_delay`` is how long the telemetry of the end may take to arrive; an
+* FLOWN: it ran to its end and, once its end's telemetry may have come, its result is released by
+  :meth:`SetpointStreamer.tick`. A stroke whose ticket plans a return stroke ends with the return. Its rolls are read
+  where the sim reads them, at the stroke's own instants: ``flown_roll`` and ``final_roll_rate`` at the down-stroke's
+  end, ``return_roll`` (from there) and ``return_roll_rate`` at the return's end (without a return both are NaN). Each
+  instant is the planned one on the host's clock (the stroke's first setpoint's sample time plus the planned
+  durations) plus the backend's :attr:`~rollflap_ros.hardware.backend.ServoBackend.playout_delay` (the rig plays each
+  setpoint that long after its sample time), and the roll and rate there are interpolated between the two telemetry
+  frames around it, by the time each frame describes (:attr:`~rollflap_ros.hardware.backend.Telemetry.sampled`). The
+  stroke's start is read the same way. ``result_delay`` is how long the telemetry of the end may take to arrive after
+  the end's instant at the device (the result is released ``playout_delay + result_delay`` after the planned end); an
   instant no frame has reached yet reads the latest frame.
 * INTERRUPTED: it had started and was cut short, down-stroke or return: the e-stop or deactivation (returned by
   :meth:`estop`, :meth:`deactivate`, :meth:`close`), or the link was lost or the device re-handshaked (a reconnect,
@@ -161,8 +162,8 @@ class SetpointStreamer:
     period
         Nominal tick period, s (> 0): the first tick's dt, and the reference of the jitter figure.
     result_delay
-        How long after a stroke finishes its result waits for telemetry, s (>= 0): the roll encoder reports the end
-        of the stroke a little after the last setpoint goes out (the device's playout delay and the link's).
+        How long the result waits for the telemetry of the stroke's end after the end's instant at the device (its
+        planned end plus the backend's ``playout_delay``), s (>= 0): the link's delay and the telemetry period.
     park_speed
         Wing speed of every move to the safe pose, rad/s (> 0): the watchdog's, after :meth:`deactivate` and in
         :meth:`close`; None for the player's ``preposition_speed``. Never above the calibrated speed limit (the
@@ -492,7 +493,7 @@ class SetpointStreamer:
         if book is None:  # not booked at its start (cannot happen through tick; kept safe)
             book = _Book(ticket=ticket, started=math.nan, counts=(0, 0, 0), session=self.backend.session,
                          disconnects=self.backend.stats().disconnects)
-        book.due = now + self._result_delay
+        book.due = now + self.backend.playout_delay + self._result_delay
         book.end_counts = self._stroke_counts()
         self._pending.append(book)
 

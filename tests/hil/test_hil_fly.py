@@ -15,6 +15,7 @@ What the test asserts:
   the last is at most HIL_RATE (the controller's rate_tolerance here, 0.01 rad/s) and below the largest before it.
 - then 120 deg relative to the roll there: reached within 0.5 deg in at most MOST_120 strokes, at most HIL_RATE
   after the last stroke.
+- the controller's estimates after each goal: C* within 2 % of the rig's hidden 1.5, I* within 0.01 of its 0.1.
 
 Why more strokes than on the sim (4 and 6, tests/test_controller_node.py): this rig runs in real time, and the body
 coasts while each cycle is fitted and planned, 3-7 s (a fit of about 1 s, a planner reload after the first, and a
@@ -23,28 +24,22 @@ leaves about -0.31 rad/s, on which the body coasts some 0.5 rad (ln(1 + k w t)/k
 second cycle, more than one cycle nets (0.54 rad at most); and while the first one or two fits are still off (C*
 1.64 after one cycle, 1.50 after four), a cycle leaves 0.01-0.06 rad/s, which carries the body a degree or more
 during the next one's planning. The cycle plans for that coast, and the goal is reached once a cycle leaves less
-than ``rate_tolerance``. Measured on a quiet 2-core machine: 30 deg in 3 strokes, 120 deg in 8 (one stalled).
+than ``rate_tolerance``. Measured on this project's 2-core machine (3 runs): 30 deg in 3-4 strokes, 120 deg in
+4-5, the estimates C* 1.496-1.502, I* 0.099-0.101 after the first cycle.
 - every stroke the controller sent carried its planned return, and the driver flew it (status "flown", a finite
   return roll, no setpoint clamped or rejected), with the wings back at the stroke-start pose after each goal.
 - A stroke whose setpoint stream stalled did not fly the planned cycle, and the loop needs a stroke more to mend it:
   each such stroke raises its goal's stroke bound by one, and is reported. Stalled, at the emulated rig: a setpoint
-  later than its due time (played from its arrival), or an arrival gap of more than STALL between the stroke's
-  setpoints. Why not tests/hil/test_hil_roll.py's 6 ms: with the rig's 8 ms playout buffer a gap of g ms holds the
-  wings for about g - 8 ms and then plays g ms of the stroke in the 8 ms left, so a gap a little over the buffer
-  (common in a 0.4 s stroke and return streamed from Python) distorts a stroke by a few per cent, which the loop
-  mends on its way, while at STALL the wings hold half the gap and catch up at twice the planned speed (the torque
-  grows with its square).
+  later than its due time, or an arrival gap of more than STALL (the rig's playout buffer, 20 ms) between the
+  stroke's setpoints. Within the buffer a gap costs nothing: the rig plays the stream on the host's time base.
 - More than MAX_STALLED stalled strokes in one goal: the rig did not fly the controller's cycles, so the loop cannot
   be judged; the goal is canceled and the test skipped, saying so. A cycle nets the difference of a down-stroke and
   a return that rolls the body back further than the down-stroke rolled it, so a down-stroke flown a fifth off
   turns a cycle around, and a stream that keeps stalling makes the loop run away rather than converge.
 
-Run by hand: ``ROLLFLAP_HIL_FLY=1 .venv/bin/python -m pytest tests/hil/test_hil_fly.py -s`` (skipped otherwise).
-On this project's 2-core machine it passed 2 of 4 runs (2026-12-16, after the emulated rig's physics fix): in the
-others the driver's stream, streamed from Python beside four other busy processes, bent strokes by 25-60 % without a gap the stall check sees (gaps of 8-14 ms; the
-playout buffer is 8 ms), and the loop dithered about the 120 deg target until its bound. Making the loop robust to
-such cycles (the driver's StrokeResult now reports the down-stroke's and the return's rolls where the model
-predicts them, so a bent cycle can be told) is open work.
+With an 8 ms playout buffer instead, this test failed 2 of 4 runs: gaps of 8-18 ms bent strokes by up to 31 %,
+and each bent cycle left the body rolling for two or three strokes more (docs/measurements.md, "The playout delay").
+A bent cycle does not bend the estimates: the controller leaves out of its fit a cycle its model cannot explain.
 
 The rig is continuous (nothing re-centres the body between cycles); the driver flies each profile's planned return
 itself and then holds the stroke-start pose. Its ``watchdog_timeout`` is the longest it takes (10 s): the controller
@@ -60,29 +55,24 @@ from __future__ import annotations
 
 import bisect
 import math
-import os
 import time
 
 import pytest
 
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
+from rollflap_ros.hardware import riglink
 from support import REPO, NodeProcess, installed_executable
 from test_controller_node import Rig, _reached
 
-pytestmark = [pytest.mark.hil, pytest.mark.ros, pytest.mark.skipif(
-    os.environ.get("ROLLFLAP_HIL_FLY", "") != "1",
-    reason="closed-loop HIL is run by hand (ROLLFLAP_HIL_FLY=1): on a 2-core host the driver's setpoint stream stalls "
-           "in some cycles (a stroke flown 25-60 % off its plan), and a goal then took more strokes than its bound "
-           "in 2 of 4 runs; see the module docstring")]
+pytestmark = [pytest.mark.hil, pytest.mark.ros]
 TRUE_C, TRUE_I, NOISE = 1.5, 0.1, 0.0005  # the hidden model; encoder noise [rad] as tests/hil/test_hil_campaign.py
 CALIBRATION = str(REPO / "launch_scripts" / "calibration" / "rig.yaml")
 DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION, settle_time=0.05, watchdog_timeout=10.0)
 # s of rig time after a stroke's result at which its residual rate is read: the controller's own CYCLE_MARGIN.
 AFTER_RESULT = 0.05
-# s: an arrival gap between a stroke's setpoints at the rig that the 8 ms playout buffer does not hide: the wings
-# hold for about half of it, then catch up at about twice the planned speed (see the module docstring).
-STALL = 0.015
+# s: an arrival gap between a stroke's setpoints at the rig that its playout buffer does not hide.
+STALL = riglink.PLAYOUT_DELAY
 MOST_30, MOST_120 = 6, 10  # strokes, without a stall (see the module docstring)
 MAX_STALLED = 2  # stalled strokes in one goal beyond which it is not judged (see the module docstring)
 GOAL_TIMEOUT = 120.0  # s
@@ -278,6 +268,9 @@ def _fly(hil, name: str, *, target: float, most: int, **goal) -> tuple:
           f"feedback {strokes}")
     _reached(hil, answer, feedback, target=target, most=most + _stalled(stalls))
     _flew_every_return(hil, profiles, answer.result.strokes)
+    learnt = feedback[-1]
+    assert learnt.c_star_estimate == pytest.approx(TRUE_C, rel=0.02), strokes
+    assert learnt.i_star_estimate == pytest.approx(TRUE_I, abs=0.01), strokes
     return feedback, profiles, rates
 
 
