@@ -556,7 +556,7 @@ class SetpointStreamer:
         NaN without a roll encoder or telemetry."""
         history = self._history
         if not history or not math.isfinite(when):
-            return self._roll(), self._roll_rate()
+            return _encoder(self.backend.read_telemetry())
         times = [frame.sampled for frame in history]
         k = bisect_left(times, when)
         if k >= len(history):
@@ -588,14 +588,6 @@ class SetpointStreamer:
                      for ticket in self._player.waiting()]
         return tuple(outcomes)
 
-    def _roll(self) -> float:
-        telemetry = self.backend.read_telemetry()
-        return telemetry.roll if telemetry is not None and telemetry.roll is not None else math.nan
-
-    def _roll_rate(self) -> float:
-        telemetry = self.backend.read_telemetry()
-        return telemetry.roll_rate if telemetry is not None and telemetry.roll_rate is not None else math.nan
-
     def _forget_inputs(self) -> None:
         self._player.clear()
         self._arrivals.clear()  # their tickets left the player's queue: ids may be reused
@@ -616,7 +608,9 @@ class SetpointStreamer:
             telemetry_age_s=now - telemetry.stamp if telemetry is not None else math.nan)
 
 
-def _encoder(telemetry: Telemetry) -> tuple[float, float]:
-    """(roll [rad], roll rate [rad/s]) of one frame, NaN for what the device does not measure."""
+def _encoder(telemetry: Telemetry | None) -> tuple[float, float]:
+    """(roll [rad], roll rate [rad/s]) of one frame, NaN for what the device does not measure (or no frame)."""
+    if telemetry is None:
+        return math.nan, math.nan
     return (math.nan if telemetry.roll is None else telemetry.roll,
             math.nan if telemetry.roll_rate is None else telemetry.roll_rate)

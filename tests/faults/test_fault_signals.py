@@ -7,6 +7,7 @@ The three ways run side by side, one planner, sim and driver (each on a rig of i
 """
 from __future__ import annotations
 
+import os
 import signal
 import time
 
@@ -32,20 +33,26 @@ def node_args(executable: str, name: str, *params: str) -> list[str]:
 
 def test_each_node_exits_cleanly_on_sigint_sigint_twice_and_sigterm_and_the_driver_parks_first(
         processes, device, peer, figures):
-    rigs = {way: device("rig") for way in WAYS}
     started = {}
     for way in WAYS:
         started[(way, "planner")] = processes(node_args("planner_node", f"planner_{way}", "c_star:=1.0"),
                                               name=f"planner_{way}")
         started[(way, "sim")] = processes(node_args("sim_node", f"sim_{way}", "c_star:=1.0"), name=f"sim_{way}")
-        rig = rigs[way]
+    client = peer("signal_client")
+    # The planners build their tables first, and only then do the rigs (1 kHz emulators) and the drivers (500 Hz
+    # streams) start: all twelve at once on two cores left a planner without a line of output after 60 s in a CI run.
+    ready = {"planner": "planner ready", "sim": "sim ready"}
+    assert client.wait(lambda: all(ready[kind] in p.output() for (way, kind), p in started.items()), 60.0), \
+        ({k: (p.proc.poll(), p.output()[-300:]) for k, p in started.items() if ready[k[1]] not in p.output()},
+         f"load average {os.getloadavg()}")
+    rigs = {way: device("rig") for way in WAYS}
+    for way, rig in rigs.items():
         driver = driver_args(port=rig.port, backend="rig", baud=BAUD["rig"], calibration_file=str(CAL_DIR / "rig.yaml"),
                              # Twelve processes share two cores here: a test publisher stalled past a short watchdog
                              # would send the wings home by itself, and this test is about the signals.
                              watchdog_timeout=2.0, settle_time=0.05, handshake_timeout=3.0)
         started[(way, "driver")] = processes(driver[:2] + ["-r", f"__node:=driver_{way}"] + driver[2:],
                                              name=f"driver_{way}")
-    client = peer("signal_client")
     wings = client.node.create_publisher(JointState, "/wing_commands", 10)
     for way in WAYS:
         rigs[way].wait_ready()
@@ -53,9 +60,6 @@ def test_each_node_exits_cleanly_on_sigint_sigint_twice_and_sigterm_and_the_driv
             response = client.call(ChangeState, f"/driver_{way}/change_state",
                                    ChangeState.Request(transition=Transition(id=transition)), timeout=60.0)
             assert response is not None and response.success, (way, started[(way, "driver")].output()[-3000:])
-    ready = {"planner": "planner ready", "sim": "sim ready"}
-    assert client.wait(lambda: all(ready[kind] in p.output() for (way, kind), p in started.items() if kind in ready),
-                       60.0), {k: p.output()[-500:] for k, p in started.items()}
     held = (0.6, 0.4)
 
     def stream(seconds: float, until=lambda: False, every: int = 1) -> bool:

@@ -600,6 +600,8 @@ def test_the_rolls_are_read_at_the_strokes_instants_plus_the_playout_delay_betwe
     streamer.play(StrokeTicket(stroke=STROKE, command_id=5, return_stroke=RETURN), now=0.0)
     reports = fly_rolling(streamer, clock, 0, 24)
     (outcome,) = [r for report in reports.values() for r in report.results]
+    # The return's end is played at 18.5 ticks; its telemetry is waited for result_delay (2 ticks) from there.
+    assert [k for k, report in reports.items() if report.results] == [21]
     # Started at tick 2, down-stroke's end at 10, return's at 18 (as above), each played half a tick later: the
     # frames of ticks k and k + 1 (k/128 rad, k/256 rad/s) give the roll at k + 1/2 as their mean.
     assert (outcome.flown_roll, outcome.final_roll_rate) == (10.5 / 128 - 2.5 / 128, 10.5 / 256)
