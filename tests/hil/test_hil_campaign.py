@@ -14,7 +14,7 @@ What the emulated rig adds over the sim, and why the tolerances still hold:
 - **No re-centring.** Nothing puts the body back between trials (the campaign does not know it is a rig, and a real
   rig's body stays where it rolled): ψ and ψ̇ carry over from stroke to stroke, and the driver's flown roll is measured
   from each stroke's start. The driver holds each stroke's final pose (``watchdog_timeout`` 10 s, longer than a
-  trial) and brings the wings back at its ``preposition_speed`` (1 rad/s) before the next stroke, so the return hardly
+  trial) and brings the wings back at its ``preposition_speed`` (3 rad/s) before the next stroke, so the return hardly
   rolls the body. Identification takes each window's roll as a free offset and its initial rate from the encoder
   (``rate_source`` "measured"), the returns included (slow wing motions, as informative on I* as any). The residual
   rate is compared on strokes from rest: a stroke planned from rest does not arrest a rate it starts on.
@@ -57,7 +57,8 @@ STROKES = [{"sweep_right_deg": 60, "sweep_left_deg": 100, "peak_right": 0.4, "pe
            {"sweep_right_deg": 40, "sweep_left_deg": 130, "peak_right": 0.5, "peak_left": 0.5},
            {"sweep_right_deg": 140, "sweep_left_deg": 70, "peak_right": 0.3, "peak_left": 0.6}]
 ROLLS = [10, -20, 30, -35, 25, -10]
-DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION, settle_time=0.2, watchdog_timeout=10.0)
+DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION, settle_time=0.2, watchdog_timeout=10.0,
+              preposition_speed=3.0)
 
 
 def planner(start_process, *args: str, name: str):
