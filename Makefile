@@ -54,9 +54,16 @@ $(INSTALL_STAMP): $(BUILD)/CMakeCache.txt $(SOURCES)
 demo: $(INSTALL_STAMP)
 	$(PY) -m rollflap_ros.demo
 
-# PYTEST_ARGS go to pytest (e.g. PYTEST_ARGS=-x).
+# The tests that need no real time (no ROS node, device, HIL rig or build) run on every core (pytest-xdist); then
+# the rest, one at a time, so that no test's real-time processes share the cores with another test's. PYTEST_ARGS
+# go to both runs (e.g. PYTEST_ARGS=-x, or a test file: the run it has no test in collects none, which is fine).
+PARALLEL_TESTS = not ros and not device and not hil and not build
 test: $(INSTALL_STAMP)
-	$(PY) -m pytest $(PYTEST_ARGS)
+	@a=0; b=0; \
+	$(PY) -m pytest -n auto -m "$(PARALLEL_TESTS)" $(PYTEST_ARGS) || a=$$?; \
+	$(PY) -m pytest -m "not ($(PARALLEL_TESTS))" $(PYTEST_ARGS) || b=$$?; \
+	if [ $$a -eq 5 ] && [ $$b -eq 5 ]; then echo "no test collected"; exit 5; fi; \
+	for rc in $$a $$b; do if [ $$rc -ne 0 ] && [ $$rc -ne 5 ]; then exit $$rc; fi; done
 
 bench: $(INSTALL_STAMP)
 	for b in bench/bench_*.py; do echo "==> $$b"; $(PY) $$b || exit 1; done
