@@ -45,7 +45,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from rollflap_ros.model.dynamics import final_state
 from rollflap_ros.model.inverse import RollPlan
 from rollflap_ros.model.kinematics import PROFILES
-from rollflap_ros.model.params import ModelParams
+from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, ModelParams
 from rollflap_ros.model.kinematics import MAX_SWEEP, STROKE_DURATION_RANGE
 
 __all__ = [
@@ -64,7 +64,7 @@ REPORT_FILE = "report.png"     # report_figure
 DEFAULTS: dict[str, Any] = {"roll_deg": [], "strokes": [], "repeats": 1, "stroke_duration": 0.1, "rest": 0.5,
                             "profile": "triangular", "model": None}
 STROKE_KEYS = ("sweep_right_deg", "sweep_left_deg", "peak_right", "peak_left")
-MODEL_RANGES = {"c_star": (1e-3, 100.0), "i_star": (0.0, 10.0), "u_star": (0.0, 50.0)}  # the nodes' ranges
+MODEL_RANGES = {"c_star": C_STAR_RANGE, "i_star": I_STAR_RANGE, "u_star": U_STAR_RANGE}  # the nodes' ranges
 MAX_ROLL_DEG = 180.0
 MAX_SWEEP_DEG = math.degrees(MAX_SWEEP)
 MAX_REPEATS = 10_000

@@ -19,7 +19,8 @@ import numpy as np
 
 from rollflap_ros.model.identify import IdentificationResult, RigRecording, identify
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
-from rollflap_ros.model.params import ModelParams, PhysicalParams
+from rollflap_ros.model.params import (BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, C_STAR_RANGE, I_STAR_RANGE,
+                                       U_STAR_RANGE, ModelParams, PhysicalParams)
 from rollflap_ros.recording import mcap_files, read_messages
 
 __all__ = ["add_parser", "read_recordings", "run_identify", "run_params", "solve_physical", "write_params"]
@@ -184,12 +185,14 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
     """
     import yaml
 
-    shortest, longest = STROKE_DURATION_RANGE
+    def clipped(value: float, bounds: tuple[float, float]) -> float:
+        return float(min(max(value, bounds[0]), bounds[1]))
+
     values = {
-        "c_star": float(min(max(result.c_star, 1e-3), 100.0)),
-        "i_star": float(min(max(result.i_star, 0.0), 10.0)),
-        "u_star": float(min(max(result.u_star, 0.0), 50.0)),
-        "stroke_duration": float(min(max(result.reference_duration, shortest), longest)),
+        "c_star": clipped(result.c_star, C_STAR_RANGE),
+        "i_star": clipped(result.i_star, I_STAR_RANGE),
+        "u_star": clipped(result.u_star, U_STAR_RANGE),
+        "stroke_duration": clipped(result.reference_duration, STROKE_DURATION_RANGE),
     }
     ci = result.c_star_ci95
     header = (f"# rollflap identify: {result.n_strokes} strokes, {result.n_samples} samples, residual "
@@ -197,8 +200,8 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
               + (f", I* 95 % CI [{result.i_star_ci95[0]:.4g}, {result.i_star_ci95[1]:.4g}]"
                  if result.i_star_ci95 else ", I* fixed") + "\n")
     if "bearing_viscous" in result.fitted:
-        values["bearing_viscous"] = float(min(max(result.bearing_viscous, 0.0), 1000.0))
-        values["bearing_coulomb"] = float(min(max(result.bearing_coulomb, 0.0), 10000.0))
+        values["bearing_viscous"] = clipped(result.bearing_viscous, BEARING_VISCOUS_RANGE)
+        values["bearing_coulomb"] = clipped(result.bearing_coulomb, BEARING_COULOMB_RANGE)
         b_ci, c_ci = result.bearing_viscous_ci95, result.bearing_coulomb_ci95
         header += (f"# bearing friction (the sim's; the planner ignores it): b 95 % CI [{b_ci[0]:.4g}, "
                    f"{b_ci[1]:.4g}] 1/s, c 95 % CI [{c_ci[0]:.4g}, {c_ci[1]:.4g}] rad/s^2\n")

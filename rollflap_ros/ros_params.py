@@ -14,6 +14,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
+from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE
 
 
 @dataclass(frozen=True)
@@ -43,9 +44,9 @@ class ParamSpec:
 
 
 MODEL_PARAMS = (
-    ParamSpec("c_star", 1.0, "aerodynamic parameter C* = rho C_N0 c s^4 / (8 I_b)", "-", 1e-3, 100.0),
-    ParamSpec("i_star", 0.0, "relative wing inertia I* = I_w / I_b (per wing)", "-", 0.0, 10.0),
-    ParamSpec("u_star", 0.0, "forward-speed parameter U = V_inf t_f / s at stroke_duration", "-", 0.0, 50.0),
+    ParamSpec("c_star", 1.0, "aerodynamic parameter C* = rho C_N0 c s^4 / (8 I_b)", "-", *C_STAR_RANGE),
+    ParamSpec("i_star", 0.0, "relative wing inertia I* = I_w / I_b (per wing)", "-", *I_STAR_RANGE),
+    ParamSpec("u_star", 0.0, "forward-speed parameter U = V_inf t_f / s at stroke_duration", "-", *U_STAR_RANGE),
     ParamSpec("stroke_duration", 0.1, "default down-stroke duration t_f, and the one u_star is given at", "s",
               *STROKE_DURATION_RANGE),
     ParamSpec("profile", "triangular", "wing kinematics family", choices=("triangular", "smooth")),

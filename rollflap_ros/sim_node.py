@@ -79,7 +79,7 @@ from rollflap_ros.domain.periods import PeriodStats
 from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
                                    ticket_from_msg)
 from rollflap_ros.model import checks
-from rollflap_ros.model.params import ModelParams
+from rollflap_ros.model.params import BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, ModelParams
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from rollflap_ros.node_main import spin_node
 from rollflap_ros.ros_params import MODEL_PARAMS, ParamSpec, check_choices, declare, merged
@@ -114,9 +114,10 @@ SIM_PARAMS = MODEL_PARAMS + (
     ParamSpec("settle_time", 0.2, "wings rest at the stroke-start pose this long before a stroke "
               "(trial_from_rest false)", "s", 0.001, 5.0),
     ParamSpec("bearing_viscous", 0.0, "viscous bearing friction b of the body roll: -b * roll_rate, per body "
-              "inertia", "1/s", 0.0, 1000.0),
+              "inertia", "1/s", *BEARING_VISCOUS_RANGE),
     ParamSpec("bearing_coulomb", 0.0, "Coulomb bearing friction c of the body roll: -c * sign(roll_rate), per body "
-              "inertia; a body at rest stays there while the torque on it is below c", "rad/s^2", 0.0, 10000.0),
+              "inertia; a body at rest stays there while the torque on it is below c", "rad/s^2",
+              *BEARING_COULOMB_RANGE),
     ParamSpec("roll_noise_stddev", 0.0, "white noise on the published roll", "rad", 0.0, 1.0),
     ParamSpec("roll_bias", 0.0, "constant bias on the published roll", "rad", -1.0, 1.0),
     ParamSpec("noise_seed", 0, "seed of the roll noise", "", 0, 2**31 - 1),

@@ -64,7 +64,8 @@ import numpy as np
 from scipy import optimize, stats
 
 from .aero import wing_torque
-from .params import ModelParams
+from .params import (BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE,
+                     ModelParams)
 
 __all__ = [
     "FRICTION_POST_FRACTION",
@@ -1665,13 +1666,14 @@ def identify(
     x0 = [start[0]] + ([] if i_star is not None else [start[1]]) + ([max(u0, 0.5 / ref)] if fit_u else []) + (
         [0.0, 0.0] if fit_friction else [])
     x0 = np.concatenate([x0, batch.rate_guess])
-    # The nodes' parameter ranges (C* in [0.001, 100], I* in [0, 10]; U <= 50 at t_f,ref; the sim's b <= 1000 1/s,
-    # c <= 10000 rad/s²).
-    friction_lower, friction_upper = ([0.0, 0.0], [1000.0, 10000.0]) if fit_friction else ([], [])
-    lower = [1e-3] + ([] if i_star is not None else [0.0]) + ([0.0] if fit_u else []) + friction_lower + (
-        [-np.inf] * batch.free_rate.size)
-    upper = [100.0] + ([] if i_star is not None else [10.0]) + ([50.0 / ref] if fit_u else []) + friction_upper + (
-        [np.inf] * batch.free_rate.size)
+    # The nodes' parameter ranges (model.params; U at t_f,ref, so u = U / t_f,ref).
+    friction_lower, friction_upper = (([BEARING_VISCOUS_RANGE[0], BEARING_COULOMB_RANGE[0]],
+                                       [BEARING_VISCOUS_RANGE[1], BEARING_COULOMB_RANGE[1]]) if fit_friction
+                                      else ([], []))
+    lower = [C_STAR_RANGE[0]] + ([] if i_star is not None else [I_STAR_RANGE[0]]) + (
+        [U_STAR_RANGE[0] / ref] if fit_u else []) + friction_lower + ([-np.inf] * batch.free_rate.size)
+    upper = [C_STAR_RANGE[1]] + ([] if i_star is not None else [I_STAR_RANGE[1]]) + (
+        [U_STAR_RANGE[1] / ref] if fit_u else []) + friction_upper + ([np.inf] * batch.free_rate.size)
     x0 = np.clip(x0, np.array(lower) + 1e-12, np.array(upper) - 1e-12)
 
     solution = optimize.least_squares(

@@ -6,6 +6,15 @@ from dataclasses import dataclass, fields, replace
 
 from . import checks
 
+# What the nodes accept for C*, I* and U (their ROS parameters' ranges, and where `rollflap identify` clips the
+# parameter file it writes): beyond them the planner's tables and the sim's physics are not checked.
+C_STAR_RANGE = (1e-3, 100.0)
+I_STAR_RANGE = (0.0, 10.0)
+U_STAR_RANGE = (0.0, 50.0)
+# Bearing friction per body inertia: b [1/s] and c [rad/s^2] (the sim's ranges, and the identification's bounds).
+BEARING_VISCOUS_RANGE = (0.0, 1000.0)
+BEARING_COULOMB_RANGE = (0.0, 10000.0)
+
 
 @dataclass(frozen=True)
 class ModelParams:
