@@ -172,6 +172,10 @@ def read_recordings(*, paths: Sequence[str], topic: str = "roll_state") -> tuple
 
 # ----------------------------------------------------------------------------------------------------- identify
 
+def _clipped(value: float, bounds: tuple[float, float]) -> float:
+    return float(np.clip(value, *bounds))
+
+
 def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]:
     """Write a ROS 2 parameter file for every node (``/**``) with the identified model; returns the values.
 
@@ -185,14 +189,11 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
     """
     import yaml
 
-    def clipped(value: float, bounds: tuple[float, float]) -> float:
-        return float(min(max(value, bounds[0]), bounds[1]))
-
     values = {
-        "c_star": clipped(result.c_star, C_STAR_RANGE),
-        "i_star": clipped(result.i_star, I_STAR_RANGE),
-        "u_star": clipped(result.u_star, U_STAR_RANGE),
-        "stroke_duration": clipped(result.reference_duration, STROKE_DURATION_RANGE),
+        "c_star": _clipped(result.c_star, C_STAR_RANGE),
+        "i_star": _clipped(result.i_star, I_STAR_RANGE),
+        "u_star": _clipped(result.u_star, U_STAR_RANGE),
+        "stroke_duration": _clipped(result.reference_duration, STROKE_DURATION_RANGE),
     }
     ci = result.c_star_ci95
     header = (f"# rollflap identify: {result.n_strokes} strokes, {result.n_samples} samples, residual "
@@ -200,8 +201,8 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
               + (f", I* 95 % CI [{result.i_star_ci95[0]:.4g}, {result.i_star_ci95[1]:.4g}]"
                  if result.i_star_ci95 else ", I* fixed") + "\n")
     if "bearing_viscous" in result.fitted:
-        values["bearing_viscous"] = clipped(result.bearing_viscous, BEARING_VISCOUS_RANGE)
-        values["bearing_coulomb"] = clipped(result.bearing_coulomb, BEARING_COULOMB_RANGE)
+        values["bearing_viscous"] = _clipped(result.bearing_viscous, BEARING_VISCOUS_RANGE)
+        values["bearing_coulomb"] = _clipped(result.bearing_coulomb, BEARING_COULOMB_RANGE)
         b_ci, c_ci = result.bearing_viscous_ci95, result.bearing_coulomb_ci95
         header += (f"# bearing friction (the sim's; the planner ignores it): b 95 % CI [{b_ci[0]:.4g}, "
                    f"{b_ci[1]:.4g}] 1/s, c 95 % CI [{c_ci[0]:.4g}, {c_ci[1]:.4g}] rad/s^2\n")

@@ -27,7 +27,7 @@ import yaml
 from rollflap_ros.cli import main
 from rollflap_ros.harness.node_process import package_prefix
 from rollflap_ros.recording import RECORDING_METADATA, read_messages, read_parameters
-from support import installed_executable
+from support import installed_executable, spin_until
 
 pytestmark = pytest.mark.ros
 ROLLFLAP = str(package_prefix() / "bin" / "rollflap")
@@ -79,14 +79,10 @@ def planner_reaches_the_rig(context) -> None:
         node.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
         commands = node.create_publisher(RollCommand, "/roll_command", RELIABLE_QOS)
         for attempt in range(10):
-            deadline = time.monotonic() + 2.0
-            while commands.get_subscription_count() == 0 and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
+            spin_until(node, lambda: commands.get_subscription_count() > 0, timeout=2.0, executor=executor)
             commands.publish(RollCommand(id=900 + attempt, roll_angle=math.radians(5.0), stroke_duration=0.1))
-            deadline = time.monotonic() + 2.0
-            while not any(r.command_id == 900 + attempt for r in results) and time.monotonic() < deadline:
-                executor.spin_once(timeout_sec=0.05)
-            if any(r.command_id == 900 + attempt for r in results):
+            if spin_until(node, lambda: any(r.command_id == 900 + attempt for r in results), timeout=2.0,
+                          executor=executor):
                 return
         raise AssertionError("the restarted planner's profiles never reached the sim")
     finally:

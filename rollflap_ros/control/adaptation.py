@@ -8,7 +8,8 @@ cycles: each window's start roll is a free offset and its start rate the measure
 
 A cycle the rig did not fly as its samples say (a servo stream that stalled and caught up between two telemetry
 frames, a body knocked by hand) fits the model worse than the others: from ``min_judged`` cycles on, a cycle whose
-residual RMS is more than ``outlier_ratio`` times the median of the others is left out and the rest fitted again,
+residual RMS is more than ``outlier_ratio`` times the median of the others (and more than ``MIN_OUTLIER_RMS``) is
+left out and the rest fitted again,
 one cycle per update (:attr:`OnlineIdentification.rejected` counts them). The fit absorbs a wrong start model,
 since every cycle is fitted with the same C*, I*; only a cycle that no C*, I* explains stands out.
 """
@@ -29,6 +30,10 @@ MAX_CYCLES = 6
 # within 1.5x of each other (encoder noise dominates); a cycle flown 20 % faster than its samples say, about 10x.
 OUTLIER_RATIO = 4.0
 MIN_JUDGED = 3
+# rad: a cycle that fits within this is explained, however much better the others fit. The fit's own systematic
+# residual (its wing-rate estimate at the kinks) grows with the stroke: on noise-free 500 Hz samples of the paper's
+# equation a 45 deg cycle leaves 6e-4 rad, 10x the smaller cycles'. The bent cycles of the HIL test left 6e-3-2e-2.
+MIN_OUTLIER_RMS = 1e-3
 
 
 class OnlineIdentification:
@@ -122,6 +127,6 @@ class OnlineIdentification:
             return None
         worst = int(judged[np.argmax(rms[judged])])
         others = float(np.median(rms[judged[judged != worst]]))
-        if others > 0.0 and rms[worst] > self._outlier_ratio * others:
+        if rms[worst] > max(self._outlier_ratio * others, MIN_OUTLIER_RMS):
             return worst, float(rms[worst]), others
         return None

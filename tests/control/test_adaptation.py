@@ -36,16 +36,17 @@ def cycles():
     return out
 
 
-def _learn(cycles, *, bent: int | None, start: ModelParams, **options) -> OnlineIdentification:
-    """Feed the cycles (cycle number ``bent`` flown with 20 % larger wing angles) to a fresh estimator, updating
-    after each."""
+def _learn(cycles, *, bent: int | None, start: ModelParams, noise_deg: float = 0.01,
+           **options) -> OnlineIdentification:
+    """Feed the cycles (cycle number ``bent`` flown with 20 % larger wing angles, ``noise_deg`` of encoder noise) to a
+    fresh estimator, updating after each."""
     noise = np.random.default_rng(11)
     online = OnlineIdentification(c_star=start.c_star, i_star=start.i_star, u_star=0.0, stroke_duration=T_F,
                                   **options)
     for k, (cycle, roll, rate) in enumerate(cycles):
         _, samples = fly_cycle(cycle, roll=roll, roll_rate=rate, c_star=HIDDEN.c_star, i_star=HIDDEN.i_star,
                                down_duration=T_F, sample_rate=RATE, sweep_scale=1.2 if k == bent else 1.0)
-        samples["roll"] = samples["roll"] + noise.normal(0.0, 0.01 * DEG, samples["roll"].size)
+        samples["roll"] = samples["roll"] + noise.normal(0.0, noise_deg * DEG, samples["roll"].size)
         online.add(**samples)
         online.update()
     return online
@@ -66,15 +67,18 @@ def test_without_the_outlier_check_the_same_cycle_biases_the_fit(cycles):
     assert off[0] > 0.02 or off[1] > 0.01, (off, online.note)
 
 
-def test_cycles_flown_as_sampled_are_all_kept_from_a_wrong_start_model(cycles):
-    # A wrong start model is absorbed by the fit (every cycle shares C*, I*): nothing stands out, nothing is dropped.
-    online = _learn(cycles, bent=None, start=ModelParams(c_star=1.0, i_star=0.0))
+@pytest.mark.parametrize("noise_deg", [0.01, 0.0])
+def test_cycles_flown_as_sampled_are_all_kept_from_a_wrong_start_model(cycles, noise_deg):
+    # A wrong start model is absorbed by the fit (every cycle shares C*, I*): nothing stands out, nothing is dropped;
+    # without noise the residuals are the integrators' (1e-6 rad or less), whose ratios mean nothing.
+    online = _learn(cycles, bent=None, start=ModelParams(c_star=1.0, i_star=0.0), noise_deg=noise_deg)
     assert online.rejected == 0, online.note
     assert online.estimates.c_star == pytest.approx(HIDDEN.c_star, rel=0.01), online.note
 
 
 @pytest.mark.parametrize("options, match", [(dict(outlier_ratio=0.0), "outlier_ratio"),
                                             (dict(outlier_ratio=float("nan")), "outlier_ratio"),
+                                            (dict(outlier_ratio=float("inf")), "outlier_ratio"),
                                             (dict(min_judged=2), "min_judged")])
 def test_malformed_outlier_settings_are_refused(options, match):
     with pytest.raises(ValueError, match=match):
