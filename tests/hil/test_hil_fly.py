@@ -13,8 +13,8 @@ What the test asserts:
 - 30 deg (absolute, from the rig's power-up roll): reached, |30 deg - roll| <= 0.5 deg and |roll rate| <= 0.01 rad/s
   on /roll_state after the result, in at most MOST_30 strokes. The rate /roll_state shows after each stroke falls:
   the last is at most HIL_RATE (the controller's rate_tolerance here, 0.01 rad/s) and below the largest before it.
-- then 120 deg relative to the roll there: reached within 0.5 deg in at most MOST_120 strokes, at most HIL_RATE
-  after the last stroke.
+- then 120 deg beyond the roll there (sent as an absolute target): reached within 0.5 deg in at most MOST_120
+  strokes, at most HIL_RATE after the last stroke.
 - the controller's estimates after each goal: C* within 2 % of the rig's hidden 1.5, I* within 0.01 of its 0.1.
 
 Why more strokes than on the sim (4 and 6, tests/test_controller_node.py): this rig runs in real time, and the body
@@ -279,8 +279,11 @@ def test_30_then_120_deg_goals_on_the_emulated_rig_are_reached_within_half_a_deg
     assert rates[-1] <= HIL_RATE and (len(rates) == 1 or rates[-1] < max(rates[:-1])), rates
 
     start, _, _, _ = hil.roll_now()
-    _, _, rates = _fly(hil, "120 deg relative", target=start + math.radians(120.0), most=MOST_120,
-                       target_roll=math.radians(120.0), relative=True)
+    # Sent as the absolute target start + 120 deg: a relative goal's origin is the controller's own roll_state sample
+    # at acceptance, and with this rig's 0.0005 rad of encoder noise the test's sample of the start differs from it
+    # by as much (a CI run: reached 0.49 deg off the controller's origin, 0.52 deg off the test's).
+    _, _, rates = _fly(hil, "120 deg further", target=start + math.radians(120.0), most=MOST_120,
+                       target_roll=start + math.radians(120.0))
     assert rates[-1] <= HIL_RATE, rates
     assert hil.driver.state() == "active"  # (its service call also takes the driver's queued /diagnostics)
     print(f"HIL fly: driver {hil.driver.diag()[1]!r}, rig {hil.emulator.state()}")
