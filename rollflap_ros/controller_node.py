@@ -1,20 +1,24 @@
 """controller_node (node name ``roll_controller``): fly the body to a roll angle, closed loop on ``roll_state``.
 
 Serves the ``fly_roll`` action (rollflap_ros/action/FlyRoll). Each goal is flown as cycles, one per stroke: the
-latest ``roll_state`` gives the error and the body's rate; :func:`rollflap_ros.control.cycle.plan_cycle` plans a
-down-stroke (through the planner's ``plan_roll`` service) and the return that brings the wings back to the
-stroke-start pose; the profile, with its return, is published on ``downstroke_profile`` (a second publisher on the
-rig's input, beside the planner's); the rig's ``stroke_result`` for it ends the cycle; the ``roll_state`` samples
-of the cycle correct the estimates of C*, I* (:class:`rollflap_ros.control.adaptation.OnlineIdentification`),
-which, with ``adapt`` true, are loaded into the planner (its standard ``<planner_node>/set_parameters`` service)
-before it plans again. Feedback after every cycle; ``/diagnostics`` at 1 Hz. Names are relative (``-r __ns:=/rig_a``
-moves them), ``/diagnostics`` is absolute.
+roll read from the latest ``roll_state`` samples gives the error, and the newest one the body's rate;
+:func:`rollflap_ros.control.cycle.plan_cycle` plans a down-stroke (through the planner's ``plan_roll`` service)
+and the return that brings the wings back to the stroke-start pose; the profile, with its return, is published on
+``downstroke_profile`` (a second publisher on the rig's input, beside the planner's); the rig's ``stroke_result``
+for it ends the cycle; the ``roll_state`` samples of the cycle correct the estimates of C*, I*
+(:class:`rollflap_ros.control.adaptation.OnlineIdentification`), which, with ``adapt`` true, are loaded into the
+planner (its standard ``<planner_node>/set_parameters`` service) before it plans again. Feedback after every cycle;
+``/diagnostics`` at 1 Hz. Names are relative (``-r __ns:=/rig_a`` moves them), ``/diagnostics`` is absolute.
 
 How a goal ends (FlyRoll result ``reason``):
 
 - "reached" (succeeded): |target - roll| <= tolerance and |roll rate| <= ``rate_tolerance``, measured on a fresh
   ``roll_state`` before each cycle (a goal already reached at the start flies nothing), and the body, coasting on at
-  that rate, still within the tolerance ``hold_time`` later as the controller's model predicts.
+  that rate, still within the tolerance ``hold_time`` later as the controller's model predicts. The roll is read
+  from a least-squares line through the last ``ROLL_WINDOW`` (0.05 s) of samples, at the newest one; the error must
+  be inside the tolerance by ``REACHED_SIGMAS`` (3) standard errors of that reading (and of a relative goal's
+  origin), so that encoder noise at the tolerance's edge is not taken for a reached goal. A noise-free rig has no
+  margin; a 500 Hz rig with 0.0005 rad of noise has about 0.0006 rad (0.03 deg).
 - "max_strokes reached" (aborted).
 - "canceled" (canceled): a cancel request ends the goal after the stroke in the air (the rig finishes it and its
   return, so the wings are back at the stroke-start pose), or at once when none is.
@@ -38,9 +42,9 @@ its start is planned again, at most 3 times. The samples of each cycle, from jus
 its result, are what the estimator is given; the fit runs before the next measurement, and leaves out a cycle whose
 samples the model cannot explain (``cycles_left_out`` in /diagnostics, and a warning).
 
-Relative goals are measured from the roll of the latest ``roll_state`` when the goal is accepted. The controller's
-estimates persist across goals and are reset to ``c_star``/``i_star``/``u_star`` when one of those (or
-``stroke_duration``) is set. With ``adapt`` true, the planner gets c_star, i_star, u_star and stroke_duration (the
+Relative goals are measured from the roll read (as above) at the latest ``roll_state`` when the goal is accepted.
+The controller's estimates persist across goals and are reset to ``c_star``/``i_star``/``u_star`` when one of those
+(or ``stroke_duration``) is set. With ``adapt`` true, the planner gets c_star, i_star, u_star and stroke_duration (the
 one u_star refers to), only those that differ from its own, before each goal's first cycle and whenever the
 estimates change.
 The control itself is :mod:`rollflap_ros.control`; this module only wires it to ROS.
@@ -72,7 +76,7 @@ from rollflap_ros.action import FlyRoll
 from rollflap_ros.control.adaptation import OnlineIdentification
 from rollflap_ros.control.cycle import coast, plan_cycle
 from rollflap_ros.control.goal import MAX_STROKES_RANGE, TOLERANCE_RANGE, GoalSettings, goal_settings, reached
-from rollflap_ros.control.timing import CYCLE_MARGIN, CycleTiming, slope_rate
+from rollflap_ros.control.timing import CYCLE_MARGIN, CycleTiming, roll_line
 from rollflap_ros.domain.outcome import FLOWN
 from rollflap_ros.messages import ANSWER_QOS, PLAN_SERVICE_QOS, RELIABLE_QOS, cycle_profile, plan_from_profile
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
@@ -113,6 +117,11 @@ STATE_QUEUE = 1000
 MAX_SAMPLES = 100_000
 # A rig without a rate measurement: the rate is the roll's slope over this long [s].
 RATE_WINDOW = 0.02
+# The roll at an instant is read from a line through the samples of this long before it [s] (at 500 Hz, 25 samples:
+# about 0.4 of one sample's noise), and a goal is reached only with the error inside the tolerance by this many
+# standard errors of that reading (and of a relative goal's origin).
+ROLL_WINDOW = 0.05
+REACHED_SIGMAS = 3.0
 # Pause between two planner requests answered "retry" (a table being built) [s].
 RETRY_PAUSE = 0.05
 # Poll period of the goal thread's waits [s]: how soon it notices a cancel, a newer goal or the node's exit.
@@ -142,6 +151,7 @@ class _Sample:
     roll_rate: float   # rad/s
     wing_right: float  # rad
     wing_left: float   # rad
+    roll_stderr: float = 0.0  # rad: standard error of ``roll`` when it is read from a line through recent samples
 
 
 class _StateReader:
@@ -208,7 +218,7 @@ class ControllerNode(Node):
         self._cycles = 0
         self._newest = None          # the goal handle accepted last: every older goal ends at its next check
         self._flying = threading.Lock()  # held by the goal that flies
-        self._accepted_roll: dict = {}   # goal id -> roll [rad] of the latest roll_state at acceptance
+        self._accepted_roll: dict = {}   # goal id -> the roll reading (_Sample) at acceptance
         self._stopping = threading.Event()   # SIGINT/SIGTERM: no new stroke
         self._destroyed = threading.Event()  # the node is going: no more waiting
         self._loaded: dict[str, float] = {}  # what the planner was last told (adapt)
@@ -278,8 +288,8 @@ class ControllerNode(Node):
     def _on_accepted(self, goal_handle) -> None:
         with self._cond:
             self._counts["goals_accepted"] += 1
-            latest = self._samples[-1] if self._samples else None
-            self._accepted_roll[bytes(goal_handle.goal_id.uuid)] = None if latest is None else latest.roll
+            latest = self._reading(self._samples[-1]) if self._samples else None
+            self._accepted_roll[bytes(goal_handle.goal_id.uuid)] = latest
             self._newest = goal_handle
             self._cond.notify_all()
         goal_handle.execute()
@@ -326,19 +336,22 @@ class ControllerNode(Node):
             with self._cond:
                 self._counts["goals_malformed"] += 1
             raise _GoalEnded(f"malformed goal: {error}") from None
-        target = goal.target_roll
+        target, origin_stderr = goal.target_roll, 0.0
         if goal.relative:
             with self._cond:
-                at_accept = self._accepted_roll.get(bytes(goal_handle.goal_id.uuid))
-            if at_accept is None:  # no roll_state had come yet: the first one
-                at_accept = self._now(values).roll
-            target += at_accept
+                origin = self._accepted_roll.get(bytes(goal_handle.goal_id.uuid))
+            if origin is None or not math.isfinite(origin.roll):  # no roll_state yet (or no roll): the next one
+                origin = self._now(values)
+            target += origin.roll
+            origin_stderr = origin.roll_stderr
         self._loaded = {}  # someone may have changed the planner since the last goal: tell it again
         while True:
             sample = self._now(values)
             error = target - sample.roll
             state.update(roll=sample.roll, error=error)
-            if self._holds(error=error, roll_rate=sample.roll_rate, goal=goal, values=values):
+            uncertainty = REACHED_SIGMAS * math.hypot(sample.roll_stderr, origin_stderr)
+            if self._holds(error=error, roll_rate=sample.roll_rate, goal=goal, values=values,
+                           uncertainty=uncertainty):
                 return self._end(goal_handle, state, REACHED)
             why = self._why_stop(goal_handle)
             if why:
@@ -355,29 +368,44 @@ class ControllerNode(Node):
                                         c_star_estimate=estimates.c_star, i_star_estimate=estimates.i_star)
             goal_handle.publish_feedback(feedback)
 
-    def _holds(self, *, error: float, roll_rate: float, goal: GoalSettings, values: dict) -> bool:
+    def _holds(self, *, error: float, roll_rate: float, goal: GoalSettings, values: dict,
+               uncertainty: float) -> bool:
         with self._cond:
             estimates = self._estimator.estimates
         params = estimates.with_stroke_duration(duration=goal.stroke_duration,
                                                 reference_duration=values["stroke_duration"])
         return reached(goal=goal, error=error, roll_rate=roll_rate, rate_tolerance=values["rate_tolerance"],
-                       hold_time=values["hold_time"], params=params)
+                       hold_time=values["hold_time"], params=params, uncertainty=uncertainty)
 
     def _now(self, values: dict) -> _Sample:
-        """A roll_state that arrived after this call: the body as it is now. A rig that measures no rate (NaN) gets
-        the slope of its roll over the last :data:`RATE_WINDOW` s."""
+        """The body as it is now: the reading (:meth:`_reading`) at a roll_state that arrived after this call."""
         sample = self._wait_sample(after=self._seq_now(), not_before=None, timeout=values["roll_state_timeout"])
         if not math.isfinite(sample.roll):
             raise _GoalEnded(f"roll_state carries no finite roll ({sample.roll!r}): the controller needs the body's "
                              f"roll (a rig with a roll encoder)")
-        if math.isfinite(sample.roll_rate):
-            return sample
         with self._cond:
-            recent = np.array([(s.t, s.roll) for s in self._samples if s.t >= sample.t - RATE_WINDOW]).reshape(-1, 2)
-        rate = slope_rate(t=recent[:, 0], roll=recent[:, 1], at=sample.t, window=RATE_WINDOW)
-        if rate is None:
+            reading = self._reading(sample)
+        if not math.isfinite(reading.roll_rate):
             raise _GoalEnded("roll_state carries no finite roll_rate and too few recent states to estimate one")
-        return replace(sample, roll_rate=rate)
+        return reading
+
+    def _reading(self, sample: _Sample) -> _Sample:
+        """``sample`` with its roll read from a line through the samples of the last :data:`ROLL_WINDOW` s (and its
+        standard error; the sample as it is with too few of them), and, for a rig that measures no rate (NaN), the
+        slope of its roll over the last :data:`RATE_WINDOW` s. Call with the lock held."""
+        recent = []
+        for s in reversed(self._samples):  # arrival order is stamp order: from the newest back to the window's start
+            if s.t < sample.t - ROLL_WINDOW:
+                break
+            recent.append((s.t, s.roll))
+        recent = np.array(recent).reshape(-1, 2)
+        line = roll_line(t=recent[:, 0], roll=recent[:, 1], at=sample.t, window=ROLL_WINDOW)
+        if line is not None:
+            sample = replace(sample, roll=line.roll, roll_stderr=line.roll_stderr)
+        if not math.isfinite(sample.roll_rate):
+            slope = roll_line(t=recent[:, 0], roll=recent[:, 1], at=sample.t, window=RATE_WINDOW)
+            sample = replace(sample, roll_rate=math.nan if slope is None else slope.rate)
+        return sample
 
     def _cycle(self, *, target: float, goal: GoalSettings, values: dict,
                stop: Callable[[], str]) -> tuple[_Sample, float]:

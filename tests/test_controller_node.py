@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 import pytest
 
 from rollflap_ros.harness.node_process import NodeProcess
@@ -26,6 +27,9 @@ SIM = ["-p", "trial_from_rest:=false", "-p", f"c_star:={TRUE_C}", "-p", f"i_star
 TOLERANCE = math.radians(0.5)
 # rollflap_ros.controller_node's default; the test's own copy, so that a changed default is noticed.
 RATE_TOLERANCE = 0.005
+# The roll_states a goal's result is judged on (their mean): 50 ms of a 500 Hz rig, the span the controller reads
+# the roll over before it calls a goal reached.
+JUDGED_STATES = 25
 COMMAND_ID_BASE = 0x40000000
 
 
@@ -71,12 +75,15 @@ class Rig:
             self.executor.spin_once(timeout_sec=0.02)
         return predicate()
 
-    def roll_now(self) -> tuple[float, float, float, float]:
-        """(roll [rad], rate [rad/s], wing_right, wing_left [rad]) of a roll_state that arrived after this call."""
+    def roll_now(self, *, count: int = 1) -> tuple[float, float, float, float]:
+        """(roll [rad], rate [rad/s], wing_right, wing_left [rad]): the means over the first ``count`` roll_states
+        that arrived after this call (one encoder sample is off by its noise; the mean of n, by 1/sqrt(n) of it)."""
         mark = self._n
-        assert self.spin_until(lambda: any(n > mark for n, _ in self.states[-5:]), timeout=5.0), "no roll_state"
-        msg = next(m for n, m in self.states if n > mark)
-        return msg.roll, msg.roll_rate, msg.wing_right, msg.wing_left
+        assert self.spin_until(lambda: len(self.states) >= count and self.states[-count][0] > mark, timeout=5.0), \
+            "no roll_state"
+        msgs = [m for n, m in self.states if n > mark][:count]
+        return tuple(float(np.mean([getattr(m, f) for m in msgs]))
+                     for f in ("roll", "roll_rate", "wing_right", "wing_left"))
 
     def send(self, *, feedback: list | None = None, **goal):
         """Send a FlyRoll goal; its accepted goal handle."""
@@ -139,7 +146,7 @@ def _reached(rig, answer, feedback, *, target: float, most: int) -> float:
     """Check a goal that should have reached ``target`` [rad] within ``most`` strokes; the residual [rad]."""
     from action_msgs.msg import GoalStatus
 
-    roll, rate, _, _ = rig.roll_now()  # the rig's measurement, after the result
+    roll, rate, _, _ = rig.roll_now(count=JUDGED_STATES)  # the rig's measurement, after the result
     result = answer.result
     assert answer.status == GoalStatus.STATUS_SUCCEEDED, (result, output(rig))
     assert result.success and result.reason == "reached"

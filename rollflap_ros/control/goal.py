@@ -55,11 +55,17 @@ def goal_settings(goal, *, tolerance: float, max_strokes: int, stroke_duration: 
 
 
 def reached(*, goal: GoalSettings, error: float, roll_rate: float, rate_tolerance: float, hold_time: float,
-            params: ModelParams) -> bool:
+            params: ModelParams, uncertainty: float = 0.0) -> bool:
     """Whether a goal is reached: abs(``error``) [rad] within its tolerance, abs(``roll_rate``) [rad/s] within
     ``rate_tolerance``, and the body, coasting on at that rate (at U = 0 it never quite stops), still within the
-    tolerance ``hold_time`` [s] later in the model ``params`` (C*, I*, U referring to the goal's stroke_duration)."""
-    if not (abs(error) <= goal.tolerance and abs(roll_rate) <= rate_tolerance):
+    tolerance ``hold_time`` [s] later in the model ``params`` (C*, I*, U referring to the goal's stroke_duration).
+
+    ``uncertainty`` [rad] is how far the error itself may be off (a margin of a few standard errors of the measured
+    roll): both the error now and the error after ``hold_time`` must be within the tolerance by that much more, so a
+    noisy reading at the edge of the tolerance is not taken for a reached goal.
+    """
+    margin = goal.tolerance - uncertainty
+    if not (abs(error) <= margin and abs(roll_rate) <= rate_tolerance):
         return False
     drift, _ = coast(params=params, stroke_duration=goal.stroke_duration, roll_rate=roll_rate, duration=hold_time)
-    return abs(error - drift) <= goal.tolerance
+    return abs(error - drift) <= margin

@@ -7,11 +7,15 @@ measurement less the rig's start delay (publication to the wings leaving the str
 flown cycle measured. A plan that took longer than its lead missed its start and is planned again, with the lead its
 planning time calls for.
 
+What the roll is at an instant comes from the samples before it (:func:`roll_line`): a line through them, not one
+noisy sample.
+
 All times are rig time [s]: the stamps of ``roll_state``, so a busy host delays the controller's view but not the
 clock it plans on.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +29,8 @@ MAX_START_DELAY = 1.0
 # Rig time [s] of roll_state kept before a cycle's wings move and after its result: the rest around the cycle that
 # the identification sees.
 CYCLE_MARGIN = 0.05
+# Fewest samples a roll line is fitted through (its standard error needs some residual degrees of freedom).
+LINE_SAMPLES = 5
 
 
 @dataclass
@@ -73,12 +79,33 @@ class CycleTiming:
         return first - CYCLE_MARGIN
 
 
-def slope_rate(*, t: np.ndarray, roll: np.ndarray, at: float, window: float) -> float | None:
-    """The roll rate [rad/s] at ``at`` [s] as the least-squares slope of the finite ``roll`` [rad] samples at times
-    ``t`` [s] within ``window`` s before it (for a rig that measures no rate); None with fewer than 3 samples or no
-    time spread."""
+@dataclass(frozen=True)
+class RollLine:
+    """A least-squares line through recent roll samples, read at its newest instant: the roll [rad] there, the slope
+    [rad/s], and the standard error of that roll [rad] (from the line's residuals: encoder noise, and any curvature
+    of the roll over the window)."""
+
+    roll: float
+    rate: float
+    roll_stderr: float
+
+
+def roll_line(*, t: np.ndarray, roll: np.ndarray, at: float, window: float) -> RollLine | None:
+    """The least-squares line through the finite ``roll`` [rad] samples at times ``t`` [s] within ``window`` s before
+    ``at`` [s], read at ``at``; None with fewer than :data:`LINE_SAMPLES` samples or no time spread.
+
+    Read at its end, a line through n samples of white noise sigma has a roll error of about 2 sigma / sqrt(n): a
+    better reading of the body's roll than the newest sample alone (sigma), for a body that moves at a steady rate
+    over the window. Its slope is the rate of a rig that measures none.
+    """
     t, roll = np.asarray(t, dtype=float), np.asarray(roll, dtype=float)
     keep = (t >= at - window) & (t <= at) & np.isfinite(roll) & np.isfinite(t)
-    if np.count_nonzero(keep) < 3 or np.ptp(t[keep]) <= 0.0:
+    n = int(np.count_nonzero(keep))
+    if n < LINE_SAMPLES or np.ptp(t[keep]) <= 0.0:
         return None
-    return float(np.polyfit(t[keep] - at, roll[keep], 1)[0])
+    dt, y = t[keep] - at, roll[keep]
+    (rate, value), residuals, *_ = np.polyfit(dt, y, 1, full=True)
+    spread = dt - dt.mean()
+    variance = (float(residuals[0]) if residuals.size else 0.0) / (n - 2)
+    stderr = math.sqrt(variance * (1.0 / n + dt.mean() ** 2 / float(spread @ spread)))
+    return RollLine(roll=float(value), rate=float(rate), roll_stderr=stderr)

@@ -63,3 +63,19 @@ def test_a_goal_is_not_reached_outside_the_tolerance_or_too_fast():
     assert not reached(error=0.0, roll_rate=0.0051, **args)
     assert not reached(error=math.nan, roll_rate=0.0, **args)
     assert not reached(error=0.0, roll_rate=math.nan, **args)
+
+
+@pytest.mark.parametrize("rate", [0.004, -0.004])
+def test_an_uncertain_reading_must_be_inside_the_tolerance_by_its_uncertainty_now_and_after_the_hold(rate):
+    params = ModelParams(c_star=C, i_star=I)
+    hold, u = 1.0, 1e-4
+    drift = _drift(rate, hold)
+    args = dict(goal=GOAL, roll_rate=rate, rate_tolerance=0.005, params=params, uncertainty=u)
+    # now: an error of exactly tolerance - u is reached, a bit more is not (hold 0: the check now alone)
+    assert reached(error=GOAL.tolerance - u, hold_time=0.0, **args)
+    assert not reached(error=GOAL.tolerance - 0.9 * u, hold_time=0.0, **args)
+    # after the hold: the error of the rate's sense shrinks by the drift; the other grows by it
+    grows = math.copysign(GOAL.tolerance - abs(drift) - 0.5 * u, -rate)
+    assert reached(error=grows, hold_time=hold, **{**args, "uncertainty": 0.0})
+    assert not reached(error=grows, hold_time=hold, **args)
+    assert reached(error=math.copysign(GOAL.tolerance - abs(drift) - 1.5 * u, -rate), hold_time=hold, **args)

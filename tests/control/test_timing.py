@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rollflap_ros.control.timing import (CYCLE_MARGIN, FIRST_LEAD, LEAD_MARGIN, MAX_LEAD, MAX_START_DELAY, MIN_LEAD,
-                                         CycleTiming, slope_rate)
+                                         LINE_SAMPLES, CycleTiming, roll_line)
 
 
 def test_a_plan_makes_its_start_only_within_its_lead_less_the_start_delay_and_sets_the_next_lead():
@@ -40,11 +40,34 @@ def test_the_start_delay_is_the_first_wing_motion_after_the_publication():
     assert timing.start_delay == MAX_START_DELAY
 
 
-def test_the_slope_rate_of_a_line_is_its_slope_and_nan_samples_are_left_out():
+def test_a_roll_line_through_a_line_is_that_line_and_nan_samples_are_left_out():
     t = np.linspace(0.0, 0.05, 26)
     roll = 0.3 - 0.7 * t
     roll[5] = math.nan
-    assert slope_rate(t=t, roll=roll, at=0.05, window=0.02) == pytest.approx(-0.7, rel=1e-9)
-    assert slope_rate(t=t, roll=roll, at=0.05, window=0.003) is None  # 2 samples
-    assert slope_rate(t=np.full(5, 0.05), roll=np.zeros(5), at=0.05, window=0.02) is None  # no time spread
-    assert slope_rate(t=np.array([]), roll=np.array([]), at=0.0, window=0.02) is None
+    line = roll_line(t=t, roll=roll, at=0.05, window=0.02)
+    assert line.rate == pytest.approx(-0.7, rel=1e-9) and line.roll == pytest.approx(0.3 - 0.7 * 0.05, abs=1e-12)
+    assert line.roll_stderr < 1e-12
+    few = (LINE_SAMPLES - 1) * 0.002 - 1e-9  # one sample short
+    assert roll_line(t=t, roll=roll, at=0.05, window=few) is None
+    assert roll_line(t=np.full(9, 0.05), roll=np.zeros(9), at=0.05, window=0.02) is None  # no time spread
+    assert roll_line(t=np.array([]), roll=np.array([]), at=0.0, window=0.02) is None
+
+
+def test_a_roll_lines_standard_error_is_that_of_the_noise_at_the_lines_end():
+    # 25 samples of white noise sigma at 500 Hz on a steady rate: the line's reading at its end has the standard
+    # error sigma * sqrt(1/n + mean(t)^2 / sum((t - mean t)^2)) (about 2 sigma / sqrt(n)); checked over 4000 draws
+    # against the spread of the readings and the newest sample's own error.
+    rng = np.random.default_rng(7)
+    sigma, n = 5e-4, 25
+    t = np.arange(n) * 0.002
+    at = t[-1]
+    truth = 1.0 + 0.01 * t
+    draws = [roll_line(t=t, roll=truth + rng.normal(0.0, sigma, n), at=at, window=0.05) for _ in range(4000)]
+    errors = np.array([d.roll - truth[-1] for d in draws])
+    spread = t - t.mean()
+    expected = sigma * math.sqrt(1.0 / n + (at - t.mean()) ** 2 / float(spread @ spread))
+    assert abs(errors.mean()) < 4 * expected / math.sqrt(len(draws))  # unbiased
+    assert errors.std() == pytest.approx(expected, rel=0.05)
+    assert np.mean([d.roll_stderr for d in draws]) == pytest.approx(expected, rel=0.05)
+    assert errors.std() < 0.5 * sigma  # a better reading than one sample
+    assert np.mean([d.rate for d in draws]) == pytest.approx(0.01, abs=0.02)

@@ -63,7 +63,7 @@ from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from rollflap_ros.hardware import riglink
 from support import REPO, NodeProcess, installed_executable
-from test_controller_node import Rig, _reached
+from test_controller_node import JUDGED_STATES, Rig, _reached
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 TRUE_C, TRUE_I, NOISE = 1.5, 0.1, 0.0005  # the hidden model; encoder noise [rad] as tests/hil/test_hil_campaign.py
@@ -257,7 +257,7 @@ def _fly(hil, name: str, *, target: float, most: int, **goal) -> tuple:
     stalls = _stalls(hil, profiles, since=started)
     if _stalled(stalls) > MAX_STALLED:
         _not_judged(name, stalls)
-    roll, _, _, _ = hil.roll_now()
+    roll, _, _, _ = hil.roll_now(count=JUDGED_STATES)
     rates = _residual_rates(hil, profiles)
     strokes = "; ".join(f"{f.stroke}: roll {math.degrees(f.roll):+.2f} deg, rate {f.roll_rate:+.4f} rad/s, "
                         f"C* {f.c_star_estimate:.3f}, I* {f.i_star_estimate:.3f}" for f in feedback)
@@ -278,10 +278,11 @@ def test_30_then_120_deg_goals_on_the_emulated_rig_are_reached_within_half_a_deg
     _, _, rates = _fly(hil, "30 deg", target=math.radians(30.0), most=MOST_30, target_roll=math.radians(30.0))
     assert rates[-1] <= HIL_RATE and (len(rates) == 1 or rates[-1] < max(rates[:-1])), rates
 
-    start, _, _, _ = hil.roll_now()
-    # Sent as the absolute target start + 120 deg: a relative goal's origin is the controller's own roll_state sample
-    # at acceptance, and with this rig's 0.0005 rad of encoder noise the test's sample of the start differs from it
-    # by as much (a CI run: reached 0.49 deg off the controller's origin, 0.52 deg off the test's).
+    start, _, _, _ = hil.roll_now(count=JUDGED_STATES)
+    # Sent as the absolute target start + 120 deg: a relative goal's origin is the controller's reading at
+    # acceptance, which this test can only approach by its own reading before it sends the goal, and the body still
+    # drifts at up to HIL_RATE between the two (a CI run with the origin one noisy sample each: reached 0.49 deg off
+    # the controller's origin, 0.52 deg off the test's).
     _, _, rates = _fly(hil, "120 deg further", target=start + math.radians(120.0), most=MOST_120,
                        target_roll=start + math.radians(120.0))
     assert rates[-1] <= HIL_RATE, rates
