@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from rollflap_ros.model.dynamics import final_state
-from rollflap_ros.model.inverse import RollPlan
+from rollflap_ros.model.plan import RollPlan
 from rollflap_ros.model.kinematics import PROFILES
 from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, ModelParams
 from rollflap_ros.model.kinematics import MAX_SWEEP, STROKE_DURATION_RANGE

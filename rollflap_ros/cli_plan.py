@@ -8,7 +8,8 @@ import math
 from typing import Any
 
 from rollflap_ros.model.dynamics import simulate
-from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlan, RollPlanner
+from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlanner
+from rollflap_ros.model.plan import RollPlan
 from rollflap_ros.model.kinematics import PROFILES
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.zero_momentum import RULES

@@ -11,7 +11,7 @@ from trajectory_msgs.msg import JointTrajectoryPoint
 
 from rollflap_ros.domain.outcome import REFUSED, StrokeOutcome, StrokeTicket
 from rollflap_ros.domain.stroke import ReturnStroke, Stroke
-from rollflap_ros.model.inverse import RollPlan
+from rollflap_ros.model.plan import RollPlan
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.msg import DownstrokeProfile, StrokeResult
 
@@ -32,7 +32,7 @@ def duration_msg(seconds: float) -> Duration:
 
 
 def profile_msg(plan, *, command_id: int, trajectory_rate: float) -> DownstrokeProfile:
-    """The DownstrokeProfile for a :class:`rollflap_ros.model.inverse.RollPlan`, trajectory sampled at a rate [Hz].
+    """The DownstrokeProfile for a :class:`rollflap_ros.model.plan.RollPlan`, trajectory sampled at a rate [Hz].
 
     A plan without a profile to fly (an invalid request) gets an empty trajectory.
     """
@@ -145,7 +145,7 @@ COMMAND_QOS = ANSWER_QOS = PLAN_SERVICE_QOS = RELIABLE_QOS
 
 
 def plan_from_profile(msg: DownstrokeProfile) -> RollPlan:
-    """The :class:`rollflap_ros.model.inverse.RollPlan` a DownstrokeProfile carries (the inverse of
+    """The :class:`rollflap_ros.model.plan.RollPlan` a DownstrokeProfile carries (the inverse of
     :func:`profile_msg`, without the sampled trajectory): what a /plan_roll answer means to the model.
 
     Raises

@@ -21,6 +21,9 @@ pytestmark = pytest.mark.ros
 ROLLFLAP = str(package_prefix() / "bin" / "rollflap")
 SIM = ["-p", "trial_from_rest:=false", "-p", "c_star:=1.5", "-p", "i_star:=0.1", "-p", "time_mode:=fast",
        "-p", "physics_rate:=10000.0"]
+# The planner and the controller start from the sim's own model: this file checks the client, not the adaptation
+# (tests/test_controller_node.py does), and a goal flown with the right model needs fewer strokes and less time.
+MODEL = ["-p", "c_star:=1.5", "-p", "i_star:=0.1"]
 
 
 def _lines(capsys) -> list[dict]:
@@ -32,11 +35,11 @@ def test_ctrl_c_cancels_the_goal_after_its_stroke_and_exits_130_then_a_goal_is_f
     remap = ["-r", "__ns:=/fly"]
     fly = start_process([ROLLFLAP, "fly", "--roll-deg", "120", "--relative", "--timeout", "90", "--namespace", "/fly"],
                         name="fly")
-    start_process([installed_executable("planner_node"), "--ros-args", *remap], name="planner")
+    start_process([installed_executable("planner_node"), "--ros-args", *remap, *MODEL], name="planner")
     start_process([installed_executable("sim_node"), "--ros-args", *SIM, *remap], name="sim")
     # Started together, the goal may reach the controller before the sim's first roll_state: it waits up to 15 s for
     # one (the node's default of 2 s once aborted the goal on a loaded machine).
-    controller = start_process([installed_executable("controller_node"), "--ros-args", *remap,
+    controller = start_process([installed_executable("controller_node"), "--ros-args", *remap, *MODEL,
                                 "-p", "roll_state_timeout:=15.0"], name="controller")
     deadline = time.monotonic() + 120.0
     while "stroke 1:" not in fly.output() and time.monotonic() < deadline:

@@ -25,7 +25,7 @@ from scipy.optimize import brentq
 
 from rollflap_ros.domain.stroke import ReturnStroke, Stroke
 from rollflap_ros.model import checks
-from rollflap_ros.model.inverse import RollPlan
+from rollflap_ros.model.plan import RollPlan
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.return_stroke import ReturnPlan, plan_return, predict
 
@@ -76,7 +76,7 @@ def plan_cycle(*, plan_down: Callable[[float], RollPlan], params: ModelParams, s
     Parameters
     ----------
     plan_down : callable
-        ``plan_down(roll)`` → the planner's :class:`~rollflap_ros.model.inverse.RollPlan` for a down-stroke of
+        ``plan_down(roll)`` → the planner's :class:`~rollflap_ros.model.plan.RollPlan` for a down-stroke of
         ``roll`` [rad] at ``stroke_duration`` (feasible, or infeasible with the nearest reachable stroke).
     params : ModelParams
         The controller's model (C*, I*, U referring to ``stroke_duration``).

@@ -13,13 +13,15 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import binom
 
 # Below this |w|/u the closed form cancels catastrophically (it subtracts two O(u³|w|) terms); its Taylor series
 # in (|w|/u)² is used instead. 12 terms leave a truncation error below 1e-25 relative there.
 _SERIES_RATIO = 0.1
 _SERIES_K = np.arange(12)
-_SERIES_COEF = 4.0 * binom(0.5, _SERIES_K) / (2 * _SERIES_K + 3)
+# The binomial coefficients C(1/2, k) = prod_{j<k} (1/2 - j)/(j + 1), from their definition (scipy.special's binom
+# would cost every node half a second of import for these twelve numbers).
+_BINOM_HALF = np.cumprod(np.concatenate(([1.0], (0.5 - _SERIES_K[:-1]) / (_SERIES_K[:-1] + 1.0))))
+_SERIES_COEF = 4.0 * _BINOM_HALF / (2 * _SERIES_K + 3)
 _SERIES_COEF_HIGH_FIRST = tuple(float(c) for c in _SERIES_COEF[::-1])
 
 

@@ -13,7 +13,6 @@ from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.integrate import solve_ivp
 
 from . import checks
 from .aero import wing_torque
@@ -156,6 +155,10 @@ def simulate(
     -------
     Trajectory
     """
+    # Imported here: scipy.integrate takes about a second to import, and the nodes that only step the fixed-step
+    # integrator (the sim, the emulated rig) start that much sooner without it.
+    from scipy.integrate import solve_ivp
+
     validate_profile(profile)
     if n_eval < 2:
         raise ValueError(f"n_eval must be >= 2, got {n_eval!r}")

@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special
 
 from .aero import wing_torque
 from .params import (BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE,
@@ -1728,7 +1728,8 @@ def identify(
     cov = cov * np.outer(widen, widen)
     se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     robust_used = bool(np.any(widen[: len(names)] > 1.0))
-    tq = float(stats.t.ppf(0.975, max(k_count - len(names), 1) if robust_used else max(dof, 1)))
+    # The Student t quantile (scipy.stats.t.ppf) from scipy.special: scipy.stats would add a second of import.
+    tq = float(special.stdtrit(max(k_count - len(names), 1) if robust_used else max(dof, 1), 0.975))
     # Systematic allowance of the rate estimate: refit with fits one sample wider each side and add the whole shift
     # (in quadrature) to each standard error. The narrow fit's own smoothing bias is a fraction of that shift
     # whenever the bias at least doubles from the narrow to the wider fit, as measured: C* on re-centred strokes

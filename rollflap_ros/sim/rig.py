@@ -22,8 +22,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from scipy.optimize import brentq
-
 from rollflap_ros.model import checks
 from rollflap_ros.model.aero import wing_torque_scalar
 from rollflap_ros.model.dynamics import rk4_momentum_step
@@ -215,6 +213,8 @@ class RigSimulator:
             if beyond is None:
                 end_r, end_l = rates[2]
                 return roll, self._i * (end_r - end_l), 0.0  # held by stiction: Ω is the wings' share alone
+            from scipy.optimize import brentq  # here: a second of import the sim without friction never needs
+
             start = brentq(lambda x: abs(self._held_torque(rates, x, dt)) - coulomb, x0, beyond, xtol=1e-13)
             held = self._held_torque(rates, beyond, dt)
         direction = 1.0 if held > 0.0 else -1.0
@@ -242,6 +242,8 @@ class RigSimulator:
             # ψ̇ reached zero inside the step: cut the step there (the root of the RK4 map's ψ̇ over a part of it).
             return self._rk4_part(roll=s.roll, momentum=s.momentum, rates=rates, x0=0.0, x1=x, dt=dt,
                                   direction=direction)[2]
+
+        from scipy.optimize import brentq  # (see above)
 
         crossing = 1.0 if end[2] == 0.0 else brentq(rate_at, 0.0, 1.0, xtol=1e-13)
         roll = self._rk4_part(roll=s.roll, momentum=s.momentum, rates=rates, x0=0.0, x1=crossing, dt=dt,

@@ -57,3 +57,15 @@ def test_broadcasts_and_rejects_negative_u():
         wing_torque(w=1.0, u=-1.0)
     with pytest.raises(ValueError, match="n_stripes"):
         wing_torque_quadrature(w=1.0, u=1.0, n_stripes=0)
+
+
+def test_the_small_ratio_series_uses_the_binomial_coefficients_of_one_half():
+    from scipy.special import binom
+
+    from rollflap_ros.model import aero
+
+    assert np.allclose(aero._BINOM_HALF, binom(0.5, aero._SERIES_K), rtol=1e-15, atol=0.0)
+    # and the series meets the closed form where the torque switches between them (|w|/u = _SERIES_RATIO)
+    u = 2.0
+    for w in (aero._SERIES_RATIO * u * (1 - 1e-9), aero._SERIES_RATIO * u * (1 + 1e-9)):
+        assert wing_torque(w=w, u=u) == pytest.approx(_quad(w, u), rel=1e-11)

@@ -13,7 +13,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rollflap_ros.model.dynamics import simulate
-from rollflap_ros.model.inverse import RollPlan, RollPlanner
+from rollflap_ros.model.inverse import RollPlanner
+from rollflap_ros.model.plan import RollPlan
 from rollflap_ros.model import inverse, reach
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.reach import MAX_STEPS, N_STEPS, STIFFNESS_PER_STEP, steps_for, stiffness
