@@ -63,9 +63,10 @@ def residual(document: dict) -> float:
 
 
 def planner_reaches_the_rig(context) -> None:
-    """Probe commands until one is flown: a restarted planner's profiles reach the sim only once its publisher has
-    matched the sim's reader (a reliable message published before that is lost, and the campaign records its trial
-    as a timeout: one CI run lost the first trial so)."""
+    """Probe commands until one is flown: a started or restarted planner's profiles reach the sim only once its
+    publisher has matched the sim's reader (a reliable message published before that is lost, and the campaign
+    records its trial as a timeout: CI runs lost the first trial so, once after a restart and once at the start).
+    The campaign waits for what it can see, its own matches; the planner's match with the rig it cannot see."""
     import rclpy
 
     from rollflap_ros.messages import RELIABLE_QOS
@@ -95,6 +96,7 @@ def test_mismatched_model_identified_from_a_campaign_and_the_residual_rate_drops
     planner = start_process([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0"],
                             name="planner")
     start_process([installed_executable("sim_node"), "--ros-args", *SIM], name="sim")
+    planner_reaches_the_rig(ros_context)
     out = tmp_path / "before"
     plan = {"roll_deg": ROLLS, "strokes": STROKES, "repeats": 2, "stroke_duration": 0.1, "rest": 0.2}
     before = campaign(plan, out, tmp_path, capsys)
