@@ -54,11 +54,11 @@ $(INSTALL_STAMP): $(BUILD)/CMakeCache.txt $(SOURCES)
 demo: $(INSTALL_STAMP)
 	$(PY) -m rollflap_ros.demo
 
-# The tests that need no real time (no ROS node, device or HIL rig; the colcon build is CPU only) run on every core
-# (pytest-xdist); then the rest, one at a time, so that no test's real-time processes share the cores with another
-# test's. PYTEST_ARGS go to both runs (e.g. PYTEST_ARGS=-x, or a test file: the run it has no test in collects none,
+# The tests that need no real time (no ROS node, device or HIL rig) run on every core (pytest-xdist); then the rest,
+# one at a time, so that no test's real-time processes share the cores with another test's (and the colcon build,
+# which takes both cores itself: beside the parallel tests it made their run 90-100 s longer, alone it takes 60-75 s). PYTEST_ARGS go to both runs (e.g. PYTEST_ARGS=-x, or a test file: the run it has no test in collects none,
 # which is fine).
-PARALLEL_TESTS = not ros and not device and not hil
+PARALLEL_TESTS = not ros and not device and not hil and not build
 test: $(INSTALL_STAMP)
 	@a=0; b=0; \
 	$(PY) -m pytest -n auto -m "$(PARALLEL_TESTS)" $(PYTEST_ARGS) || a=$$?; \

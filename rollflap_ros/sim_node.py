@@ -9,8 +9,9 @@ StrokeResult on ``stroke_result`` per profile that carries a stroke, and ``/diag
 
 Time (``time_mode``):
 
-- "realtime": the physics keeps to the wall clock. Each timer callback runs as many ticks as the monotonic clock
-  says are due since the origin (the first callback), at most MAX_CATCH_UP of them (:class:`TickBudget`, the
+- "realtime": the physics keeps to the wall clock. Its timer fires every ``REALTIME_PERIOD`` (2 ms, or one physics
+  tick if that is longer), and each callback runs as many ticks as the monotonic clock says are due since the origin
+  (the first callback), at most MAX_CATCH_UP of them (:class:`TickBudget`, the
   arithmetic without ROS): a missed timer period is made up in the next callback. When more are due (the process
   was stopped, a debugger, a long stall) the excess is dropped instead of raced through: the origin moves on by the
   dropped ticks, the stamps jump by as much, a throttled warning says so and /diagnostics counts it
@@ -141,6 +142,11 @@ FAST_SLICE = 0.005
 # In realtime mode one timer callback runs at most this many physics ticks (50 ms at the default 1 kHz): a stall is
 # made up by up to this much, the rest of it dropped, so a callback never keeps the executor from topics for long.
 MAX_CATCH_UP = 50
+# The realtime timer's period [s], at least one physics tick: each callback runs the ticks due since the last (2 at
+# the default 1 kHz, one published state at the default 500 Hz). A wake-up of an rclpy executor costs about 0.6 ms of
+# CPU whatever it runs (an empty 1 ms timer takes 0.68 of a core here): with a 1 ms timer an idle sim took a whole
+# core, with 2 ms 0.78 of one. A wing command or profile waits at most 2 ms for its next tick, as on a 500 Hz loop.
+REALTIME_PERIOD = 0.002
 # The throttle of the warning that realtime time was dropped [s].
 DROP_WARNING_PERIOD = 5.0
 # /diagnostics reports the physics timer's wall-clock periods (callback start to callback start) over this window [s].
@@ -286,7 +292,8 @@ class SimNode(Node):
         self._fast = self._values["time_mode"] == "fast"
         self._dt = 1.0 / self._values["physics_rate"]
         self._publish_every = publish_stride(values=self._values)
-        self._timer_stats = PeriodStats.over(rate=self._values["physics_rate"], window=TIMER_STATS_WINDOW)
+        period = 0.001 if self._fast else max(self._dt, REALTIME_PERIOD)
+        self._timer_stats = PeriodStats.over(rate=1.0 / period, window=TIMER_STATS_WINDOW)
         self._budget = TickBudget(dt=self._dt)  # realtime mode only
         self._origin_ns: int | None = None       # ROS time of the budget's origin [ns] (realtime)
 
@@ -298,7 +305,7 @@ class SimNode(Node):
         self.create_subscription(DownstrokeProfile, "downstroke_profile", self._on_profile, RELIABLE_QOS)
         self.create_subscription(JointState, "wing_commands", self._on_wing_commands, 10)
         self.create_service(Trigger, "~/reset", self._on_reset)
-        self.create_timer(0.001 if self._fast else self._dt, self._on_fast_timer if self._fast else self._on_timer)
+        self.create_timer(period, self._on_fast_timer if self._fast else self._on_timer)
         self.create_timer(1.0, self._publish_diagnostics)
         self.get_logger().info(f"sim ready: {self._values['time_mode']} mode, {self._values['servo_model']} servos, "
                                f"{'trials from rest' if self._values['trial_from_rest'] else 'continuous'}, "

@@ -11,12 +11,6 @@ from support import REPO, NodeProcess
 DOMAIN_ID = isolate_ros_environment()
 
 
-def pytest_collection_modifyitems(config, items):
-    # The colcon build (a minute of CPU) first: on pytest-xdist's workers it then runs beside the rest of the
-    # parallel phase instead of alone at its end. The sort is stable: every other test keeps its order.
-    items.sort(key=lambda item: item.get_closest_marker("build") is None)
-
-
 def pytest_report_header(config):
     return [f"ROS_DOMAIN_ID={DOMAIN_ID} ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE']}"
             f" ROS_LOG_DIR={os.environ['ROS_LOG_DIR']}"]

@@ -15,7 +15,8 @@ import pytest
 
 from support import REPO
 
-# No node is started (so not `ros`): the build is CPU only and runs beside the DDS tests (Makefile `test`).
+# No node is started (so not `ros`), but the build takes both cores: it runs alone, after the parallel tests
+# (Makefile `test`).
 pytestmark = [pytest.mark.build, pytest.mark.slow]
 
 VENV = Path(sys.prefix)
