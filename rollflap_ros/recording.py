@@ -98,6 +98,11 @@ _RECORDER_DEPTH = 1000
 _GRAPH_POLL = 0.25
 # Longest wait at stop for parameter look-ups already under way [s].
 _PARAMETER_GRACE = 2.0
+# A parameter request with no answer after this long [s] is sent again, at most _PARAMETER_TRIES times in all: a new
+# client's service_is_ready() sees only the request side, and a reply the server sends before its reply writer has
+# matched our reader is lost (a campaign in a CI run got no planner parameters in its 5 s and predicted with the
+# defaults).
+_PARAMETER_RETRY, _PARAMETER_TRIES = 1.0, 5
 # Longest the final drain of already-received messages may take at stop [s].
 _DRAIN_LIMIT = 0.5
 
@@ -553,7 +558,8 @@ class Recorder:
     registers each topic's channel at its first message (with the QoS its publishers offered then), writes the
     messages, flushes a chunk at least every ``flush_interval`` so that a crash loses little, and at the end writes
     the summary metadata and the MCAP footer. The parameters of the rollflap nodes of the namespace are fetched
-    (``list_parameters`` + ``get_parameters``) as soon as each node shows up in the graph.
+    (``list_parameters`` + ``get_parameters``) as soon as each node shows up in the graph; a request with no answer
+    within a second is sent again, five times at most.
 
     Parameters
     ----------
@@ -816,20 +822,40 @@ class Recorder:
                 continue
             prefix = f"{namespace.rstrip('/')}/{name}"
             self._params[name] = {
-                "state": "waiting", "full": prefix,
+                "state": "waiting", "full": prefix, "tries": 0, "sent": 0.0,
                 "list": self._node.create_client(ListParameters, f"{prefix}/list_parameters"),
                 "get": self._node.create_client(GetParameters, f"{prefix}/get_parameters"),
             }
+        now = time.monotonic()
         for name, entry in self._params.items():
             if entry["state"] == "waiting" and entry["list"].service_is_ready() and entry["get"].service_is_ready():
                 entry["state"] = "listing"
-                future = entry["list"].call_async(ListParameters.Request(depth=ListParameters.Request.DEPTH_RECURSIVE))
-                future.add_done_callback(lambda f, name=name: self._on_parameter_names(name, f))
+                self._request_parameters(name, entry)
+            elif entry["state"] in ("listing", "getting") and now - entry["sent"] > _PARAMETER_RETRY:
+                if entry["tries"] >= _PARAMETER_TRIES:
+                    self._drop_parameters(name, f"no answer to {_PARAMETER_TRIES} requests")
+                else:
+                    self._request_parameters(name, entry)
 
-    def _on_parameter_names(self, name: str, future: Any) -> None:
-        from rcl_interfaces.srv import GetParameters
+    def _request_parameters(self, name: str, entry: dict[str, Any]) -> None:
+        """Send (again) the request of ``entry``'s state: list_parameters when listing, get_parameters when getting.
+        The first answer for the state counts; a later one (to an earlier try) finds the state moved on."""
+        from rcl_interfaces.srv import GetParameters, ListParameters
 
+        entry["tries"] += 1
+        entry["sent"] = time.monotonic()
+        state = entry["state"]
+        if state == "listing":
+            future = entry["list"].call_async(ListParameters.Request(depth=ListParameters.Request.DEPTH_RECURSIVE))
+            future.add_done_callback(lambda f, name=name: self._on_parameter_names(name, f, state))
+        else:
+            future = entry["get"].call_async(GetParameters.Request(names=entry["names"]))
+            future.add_done_callback(lambda f, name=name: self._on_parameter_values(name, f, state))
+
+    def _on_parameter_names(self, name: str, future: Any, state: str) -> None:
         entry = self._params[name]
+        if entry["state"] != state:
+            return  # answered already, or given up
         try:
             result = future.result()
         except Exception as error:  # noqa: BLE001 - a node that goes away mid-call: said, not fatal
@@ -837,16 +863,16 @@ class Recorder:
         if result is None:
             self._drop_parameters(name, f"list_parameters failed {entry.get('error', '')}".strip())
             return
-        names = sorted(result.result.names)
-        entry["names"] = names
-        entry["state"] = "getting"
-        request = GetParameters.Request(names=names)
-        entry["get"].call_async(request).add_done_callback(lambda f: self._on_parameter_values(name, f))
+        entry["names"] = sorted(result.result.names)
+        entry["state"], entry["tries"] = "getting", 0
+        self._request_parameters(name, entry)
 
-    def _on_parameter_values(self, name: str, future: Any) -> None:
+    def _on_parameter_values(self, name: str, future: Any, state: str) -> None:
         from rclpy.parameter import parameter_value_to_python
 
         entry = self._params[name]
+        if entry["state"] != state:
+            return
         try:
             result = future.result()
         except Exception as error:  # noqa: BLE001 - as above
