@@ -35,13 +35,19 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 import os
+import re
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from rollflap_ros.files.errors import FileRefused, shown
+from rollflap_ros.files.reading import read_text
+from rollflap_ros.files.writing import write_figure, write_file
+from rollflap_ros.files.yaml_doc import dump_yaml, load_yaml
 from rollflap_ros.model.dynamics import final_state
 from rollflap_ros.model.plan import RollPlan
 from rollflap_ros.model.kinematics import PROFILES
@@ -49,7 +55,8 @@ from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, 
 from rollflap_ros.model.kinematics import MAX_SWEEP, STROKE_DURATION_RANGE
 
 __all__ = [
-    "CSV_FIELDS", "DEFAULTS", "FolderState", "MAX_TRIALS", "NOT_PLANNED", "OpenLoopStroke", "PLAN_FILE", "Plan",
+    "CSV_FIELDS", "DEFAULTS", "FolderState", "MAX_CSV_TEXT", "MAX_PLAN_BYTES", "MAX_PLAN_FILE_BYTES", "MAX_TRIALS",
+    "MAX_TRIALS_BYTES", "check_folder", "NOT_PLANNED", "OpenLoopStroke", "PLAN_FILE", "Plan",
     "PlanError", "REPORT_FILE", "STATUSES", "TIMEOUT", "TRIALS_FILE", "Trial", "TrialRecord", "folder_state",
     "load_plan", "open_loop_plan", "parse_plan", "pending_trials", "read_trials_csv", "recording_name",
     "report_figure", "summary_record", "trials_of", "write_plan_file", "write_trials_csv",
@@ -71,6 +78,13 @@ MAX_REPEATS = 10_000
 MAX_REST = 3600.0
 # Most trials in one plan: a campaign of 100000 strokes is days of rig time; more is a typo (repeats: 1e9).
 MAX_TRIALS = 100_000
+# The largest files read [bytes]: a plan of MAX_TRIALS rolls takes about 0.7 MiB; a folder's plan.yaml adds every
+# node's parameters per run (about 5 KiB a run); a trials.csv row is about 0.4 KiB.
+MAX_PLAN_BYTES = 2 << 20
+MAX_PLAN_FILE_BYTES = 16 << 20
+MAX_TRIALS_BYTES = 128 << 20
+# The longest text cell of trials.csv [characters]: ids and statuses are short, a refusal's reason a sentence.
+MAX_CSV_TEXT = 4096
 
 # Trial statuses: the rig's (StrokeResult.status) and the campaign's own for trials the rig never answered.
 FLOWN, INTERRUPTED, REFUSED, SUPERSEDED = "flown", "interrupted", "refused", "superseded"
@@ -79,8 +93,9 @@ NOT_PLANNED = "not_planned"  # the planner's answer carries no stroke (an invali
 STATUSES = (FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, TIMEOUT, NOT_PLANNED)
 
 
-class PlanError(ValueError):
-    """A plan that cannot be flown; the message names the key, what it must be and what it got."""
+class PlanError(FileRefused):
+    """A plan, or a campaign folder, that cannot be flown; the message names the file or the key, what it must be
+    and what it got (a short value, or its type and size: never a whole structure from the file)."""
 
 
 # ------------------------------------------------------------------------------------------------------ the plan
@@ -144,12 +159,23 @@ class Plan:
         return (len(self.roll_deg) + len(self.strokes)) * self.repeats
 
 
+def _key(key: Any) -> str:
+    """A key of the plan as a message names it: a short name as it is, anything else by :func:`shown`."""
+    return key if isinstance(key, str) and len(key) <= 40 and key.isprintable() else shown(key)
+
+
+def _few(names: Sequence[str], most: int = 5) -> str:
+    """At most ``most`` names, and how many more."""
+    more = len(names) - most
+    return ", ".join(names[:most]) + (f" and {more} more" if more > 0 else "")
+
+
 def _number(value: Any, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PlanError(f"{where} must be a number, got {value!r} ({type(value).__name__})")
+        raise PlanError(f"{where} must be a number, got {shown(value)} ({type(value).__name__})")
     value = float(value)
     if not math.isfinite(value):
-        raise PlanError(f"{where} must be a finite number, got {value!r}")
+        raise PlanError(f"{where} must be a finite number, got {shown(value)}")
     return value
 
 
@@ -164,7 +190,7 @@ def _list(value: Any, where: str, *, most: int) -> list:
     if value is None:
         return []
     if not isinstance(value, list):
-        raise PlanError(f"{where} must be a list, got {value!r} ({type(value).__name__})")
+        raise PlanError(f"{where} must be a list, got {shown(value)} ({type(value).__name__})")
     if len(value) > most:
         raise PlanError(f"{where} has {len(value)} entries; at most {most}")
     return value
@@ -172,11 +198,11 @@ def _list(value: Any, where: str, *, most: int) -> list:
 
 def _stroke(value: Any, where: str) -> OpenLoopStroke:
     if not isinstance(value, dict):
-        raise PlanError(f"{where} must be a mapping with keys {', '.join(STROKE_KEYS)}, got {value!r}")
+        raise PlanError(f"{where} must be a mapping with keys {', '.join(STROKE_KEYS)}, got {shown(value)}")
     missing = [k for k in STROKE_KEYS if k not in value]
-    unknown = sorted(str(k) for k in value if k not in STROKE_KEYS)
+    unknown = sorted(_key(k) for k in value if k not in STROKE_KEYS)
     if unknown:
-        raise PlanError(f"{where}: unknown key(s) {', '.join(unknown)} (a stroke has {', '.join(STROKE_KEYS)})")
+        raise PlanError(f"{where}: unknown key(s) {_few(unknown)} (a stroke has {', '.join(STROKE_KEYS)})")
     if missing:
         raise PlanError(f"{where}: missing key(s) {', '.join(missing)}")
     return OpenLoopStroke(
@@ -192,7 +218,7 @@ def parse_plan(*, data: Any, source: str = "plan") -> Plan:
     Parameters
     ----------
     data : Any
-        The parsed document (``yaml.safe_load`` of the plan file).
+        The parsed document (:func:`rollflap_ros.files.yaml_doc.load_yaml` of the plan file).
     source : str
         What to call the plan in error messages (its file name).
 
@@ -211,9 +237,9 @@ def parse_plan(*, data: Any, source: str = "plan") -> Plan:
     if not isinstance(data, dict):
         raise PlanError(f"{source} must be a mapping of plan keys ({', '.join(DEFAULTS)}), got "
                         f"{type(data).__name__}")
-    unknown = sorted(str(k) for k in data if k not in DEFAULTS)
+    unknown = sorted(_key(k) for k in data if k not in DEFAULTS)
     if unknown:
-        raise PlanError(f"{source}: unknown key(s) {', '.join(unknown)}; the keys are {', '.join(DEFAULTS)}")
+        raise PlanError(f"{source}: unknown key(s) {_few(unknown)}; the keys are {', '.join(DEFAULTS)}")
     rolls = tuple(_in_range(v, f"roll_deg[{i}]", -MAX_ROLL_DEG, MAX_ROLL_DEG, " deg")
                   for i, v in enumerate(_list(data.get("roll_deg"), "roll_deg", most=MAX_TRIALS)))
     strokes = tuple(_stroke(v, f"strokes[{i}]")
@@ -222,7 +248,7 @@ def parse_plan(*, data: Any, source: str = "plan") -> Plan:
     if isinstance(repeats, float) and repeats.is_integer() and math.isfinite(repeats):
         repeats = int(repeats)
     if isinstance(repeats, bool) or not isinstance(repeats, int):
-        raise PlanError(f"repeats must be a whole number, got {repeats!r}")
+        raise PlanError(f"repeats must be a whole number, got {shown(repeats)}")
     if not 1 <= repeats <= MAX_REPEATS:
         raise PlanError(f"repeats must be within [1, {MAX_REPEATS}], got {repeats}")
     shortest, longest = STROKE_DURATION_RANGE
@@ -231,14 +257,14 @@ def parse_plan(*, data: Any, source: str = "plan") -> Plan:
     rest = _in_range(data.get("rest", DEFAULTS["rest"]), "rest", 0.0, MAX_REST, " s")
     profile = data.get("profile", DEFAULTS["profile"])
     if profile not in PROFILES:
-        raise PlanError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}")
+        raise PlanError(f"profile must be one of {', '.join(PROFILES)}, got {shown(profile)}")
     model = data.get("model")
     if model is not None:
         if not isinstance(model, dict):
-            raise PlanError(f"model must be a mapping with c_star, i_star, u_star, got {model!r}")
-        unknown = sorted(str(k) for k in model if k not in MODEL_RANGES)
+            raise PlanError(f"model must be a mapping with c_star, i_star, u_star, got {shown(model)}")
+        unknown = sorted(_key(k) for k in model if k not in MODEL_RANGES)
         if unknown:
-            raise PlanError(f"model: unknown key(s) {', '.join(unknown)} (the keys are c_star, i_star, u_star)")
+            raise PlanError(f"model: unknown key(s) {_few(unknown)} (the keys are c_star, i_star, u_star)")
         defaults = {"c_star": 1.0, "i_star": 0.0, "u_star": 0.0}
         model = {k: _in_range(model.get(k, defaults[k]), f"model.{k}", *MODEL_RANGES[k]) for k in MODEL_RANGES}
     if not rolls and not strokes:
@@ -253,23 +279,32 @@ def parse_plan(*, data: Any, source: str = "plan") -> Plan:
 def load_plan(*, path: str | os.PathLike[str]) -> Plan:
     """Read and validate a plan file (YAML).
 
+    The file must be a regular file of at most :data:`MAX_PLAN_BYTES`, and is read by
+    :func:`rollflap_ros.files.yaml_doc.load_yaml`: no aliases, no key given twice, at most 32 levels deep.
+
     Raises
     ------
     PlanError
-        The file cannot be read, is not YAML (the message gives the line), or :func:`parse_plan` refuses it.
+        The file cannot be read, is not a regular file or too large, is not strict YAML (the message gives the line
+        and column), or :func:`parse_plan` refuses it.
     """
-    import yaml
+    data = _yaml_file(path=path, max_bytes=MAX_PLAN_BYTES, what="the plan")
+    try:
+        return parse_plan(data=data, source=str(path))
+    except PlanError as error:
+        if str(error).startswith(str(path)):
+            raise
+        raise PlanError(f"{path}: {error}") from None
 
-    path = Path(path)
+
+def _yaml_file(*, path: str | os.PathLike[str], max_bytes: int, what: str) -> Any:
+    """A YAML file read strictly; every refusal a :class:`PlanError`."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as error:
-        raise PlanError(f"cannot read the plan {path}: {error}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        raise PlanError(f"{path} is not valid YAML: {' '.join(str(error).split())}") from None
-    return parse_plan(data=data, source=str(path))
+        return load_yaml(text=read_text(path=path, max_bytes=max_bytes, what=what), source=str(path))
+    except PlanError:
+        raise
+    except FileRefused as error:
+        raise PlanError(str(error)) from None
 
 
 # ---------------------------------------------------------------------------------------------------- the trials
@@ -442,52 +477,91 @@ def _csv_text(value: Any) -> str:
 def write_trials_csv(*, path: str | os.PathLike[str], records: Sequence[TrialRecord]) -> None:
     """Write ``records`` (in campaign order) to ``path`` atomically: a crash leaves the old file or the new one.
 
-    Floats are written in full (``repr``), missing values as empty cells, booleans ``true``/``false``.
+    Floats are written in full (``repr``), missing values as empty cells, booleans ``true``/``false``. The file is
+    the campaign's own and is replaced; a symbolic link in its place is refused
+    (:func:`rollflap_ros.files.writing.write_file`).
     """
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="", encoding="utf-8") as stream:
-        writer = csv.writer(stream)
-        writer.writerow(CSV_FIELDS)
-        for record in sorted(records, key=lambda r: r.index):
-            writer.writerow([_csv_text(getattr(record, name)) for name in CSV_FIELDS])
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(tmp, path)
+    stream = io.StringIO(newline="")
+    writer = csv.writer(stream)
+    writer.writerow(CSV_FIELDS)
+    for record in sorted(records, key=lambda r: r.index):
+        writer.writerow([_csv_text(getattr(record, name)) for name in CSV_FIELDS])
+    _write_own(path=path, data=stream.getvalue())
+
+
+def _write_own(*, path: str | os.PathLike[str], data: str | bytes) -> None:
+    """Replace one of the campaign folder's own files; every refusal a :class:`PlanError`."""
+    try:
+        write_file(path=path, data=data, overwrite=True, what="the campaign's file")
+    except PlanError:
+        raise
+    except FileRefused as error:
+        raise PlanError(str(error)) from None
+
+
+def _cell(text: str, name: str, where: str) -> Any:
+    """One cell of trials.csv read back as :func:`_csv_text` wrote it; PlanError naming the column otherwise."""
+    if len(text) > MAX_CSV_TEXT:
+        raise PlanError(f"{where}: column {name} holds {len(text)} characters; at most {MAX_CSV_TEXT}")
+    if name in _STR_FIELDS:
+        return text
+    if name in _INT_FIELDS:
+        if not re.fullmatch(r"-?[0-9]{1,19}", text):
+            raise PlanError(f"{where}: column {name} must be a whole number, got {shown(text)}")
+        return int(text)
+    if name == "feasible":
+        if text not in ("", "true", "false"):
+            raise PlanError(f"{where}: column feasible must be true, false or empty, got {shown(text)}")
+        return None if text == "" else text == "true"
+    if text == "":
+        return math.nan
+    try:
+        value = float(text)
+    except ValueError:
+        raise PlanError(f"{where}: column {name} must be a number, got {shown(text)}") from None
+    if not math.isfinite(value):
+        raise PlanError(f"{where}: column {name} must be finite or empty, got {shown(text)}")
+    return value
 
 
 def read_trials_csv(*, path: str | os.PathLike[str]) -> list[TrialRecord]:
     """The records of a ``trials.csv`` written by :func:`write_trials_csv` (empty list if there is no file).
 
+    A regular file of at most :data:`MAX_TRIALS_BYTES`; every row has every column, text cells of at most
+    :data:`MAX_CSV_TEXT` characters, statuses among :data:`STATUSES`.
+
     Raises
     ------
     PlanError
-        The file is not a campaign's trials.csv (other columns) or a cell does not read back.
+        The file cannot be read, is not a campaign's trials.csv (other columns), a row has more or fewer cells,
+        or a cell does not read back (the message names the line and the column).
     """
     path = Path(path)
-    if not path.exists():
+    if not os.path.lexists(path):
         return []
+    try:
+        text = read_text(path=path, max_bytes=MAX_TRIALS_BYTES, what="the campaign's trials.csv")
+    except FileRefused as error:
+        raise PlanError(str(error)) from None
     records = []
-    with open(path, newline="", encoding="utf-8") as stream:
-        reader = csv.DictReader(stream)
-        if tuple(reader.fieldnames or ()) != CSV_FIELDS:
-            raise PlanError(f"{path} is not a campaign's trials.csv (columns {reader.fieldnames})")
-        for line, row in enumerate(reader, start=2):
-            values: dict[str, Any] = {}
-            try:
-                for name in CSV_FIELDS:
-                    text = row[name]
-                    if name in _STR_FIELDS:
-                        values[name] = text
-                    elif name in _INT_FIELDS:
-                        values[name] = int(text)
-                    elif name == "feasible":
-                        values[name] = None if text == "" else text == "true"
-                    else:
-                        values[name] = math.nan if text == "" else float(text)
-            except (TypeError, ValueError) as error:
-                raise PlanError(f"{path}, line {line}: {error}") from None
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader, None)
+        if tuple(header or ()) != CSV_FIELDS:
+            raise PlanError(f"{path} is not a campaign's trials.csv (its first line is not the {len(CSV_FIELDS)} "
+                            "column names)")
+        for row in reader:
+            where = f"{path}, line {reader.line_num}"
+            if len(row) != len(CSV_FIELDS):
+                raise PlanError(f"{where}: {len(row)} cells; a row has {len(CSV_FIELDS)}")
+            values = {name: _cell(cell, name, where) for name, cell in zip(CSV_FIELDS, row)}
+            if values["status"] not in STATUSES:
+                raise PlanError(f"{where}: status {shown(values['status'])} is not one of {', '.join(STATUSES)}")
+            if values["kind"] not in ("roll", "open_loop"):
+                raise PlanError(f"{where}: kind {shown(values['kind'])} is not roll or open_loop")
             records.append(TrialRecord(**values))
+    except csv.Error as error:  # e.g. a cell longer than csv's field limit, a NUL byte
+        raise PlanError(f"{path}, line {reader.line_num}: not CSV ({error})") from None
     return records
 
 
@@ -510,6 +584,8 @@ def summary_record(*, out: str, plan: Plan, records: Sequence[TrialRecord], **ex
 
 def report_figure(*, records: Sequence[TrialRecord], path: str | os.PathLike[str], title: str = "") -> None:
     """Write the campaign's report (PNG, matplotlib's Agg backend): three panels over the flown trials.
+
+    The file is the campaign's own and is replaced; a symbolic link in its place is refused (``PlanError``).
 
     1. Flown against predicted roll [deg], with the identity line (a perfect model puts every point on it).
     2. Roll error (flown − predicted) [deg] against the requested roll [deg]; open-loop strokes (no request)
@@ -569,8 +645,12 @@ def report_figure(*, records: Sequence[TrialRecord], path: str | os.PathLike[str
     fig.suptitle((title + ": " if title else "") + f"{len(flown)} strokes flown"
                  + (f", {n_other} not flown" if n_other else ""), fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        write_figure(figure=fig, path=path, overwrite=True, what="the campaign's report")
+    except FileRefused as error:
+        raise PlanError(str(error)) from None
+    finally:
+        plt.close(fig)
 
 
 # ---------------------------------------------------------------------------------------------------- the folder
@@ -603,41 +683,95 @@ def _differences(old: Mapping[str, Any], new: Mapping[str, Any]) -> list[str]:
     return [key for key in DEFAULTS if old.get(key) != new.get(key)]
 
 
-def folder_state(*, out: str | os.PathLike[str], plan: Plan, resume: bool) -> FolderState:
-    """Check that ``plan`` may run in folder ``out`` and return what is already there.
+_RECORDING = re.compile(r"run-([0-9]{3,9})\.mcap")
 
-    A new campaign needs a folder that does not exist yet or is empty; ``resume`` needs a campaign folder started
-    with the same plan (same fingerprint).
+
+def check_folder(*, out: str | os.PathLike[str]) -> list[int]:
+    """Check the entries of the existing campaign folder ``out``; return the run numbers of its recordings.
+
+    A campaign folder holds no symbolic link (a planted one could redirect a write outside it), and the files a
+    campaign writes (``plan.yaml``, ``trials.csv``, ``report.png``, ``run-NNN.mcap``) are regular files.
 
     Raises
     ------
     PlanError
-        ``out`` is a file; holds a campaign and ``resume`` is not set; is not empty and holds no campaign; does not
-        exist, or holds no campaign, and ``resume`` is set; or the plan differs from the one the folder was started
-        with (the message names the keys that differ).
+        ``out`` or an entry of it is a symbolic link, or one of the campaign's names is not a regular file.
     """
-    import yaml
+    out = Path(out)
+    if out.is_symlink():
+        raise PlanError(f"--out {out} is a symbolic link; give the folder itself")
+    runs = []
+    with os.scandir(out) as entries:
+        for entry in entries:
+            if entry.is_symlink():
+                raise PlanError(f"{out} holds a symbolic link, {shown(entry.name)}: a campaign folder holds none "
+                                "(remove it)")
+            match = _RECORDING.fullmatch(entry.name)
+            ours = match is not None or entry.name in (PLAN_FILE, TRIALS_FILE, REPORT_FILE)
+            if ours and not entry.is_file(follow_symlinks=False):
+                raise PlanError(f"{out / entry.name} is not a regular file")
+            if match is not None:
+                runs.append(int(match.group(1)))
+    return runs
 
+
+def _plan_file_runs(document: Any, plan_path: Path) -> tuple[Plan, list[dict[str, Any]]]:
+    """The plan and the runs a ``plan.yaml`` holds, each checked: a file changed by hand is refused."""
+    if not isinstance(document, dict) or not isinstance(document.get("plan"), dict) \
+            or not isinstance(document.get("fingerprint"), str):
+        raise PlanError(f"{plan_path} is not a campaign's plan file (it needs a fingerprint, the plan as a mapping "
+                        "and runs)")
+    try:
+        stored = parse_plan(data=document["plan"], source=f"{plan_path}: plan")
+    except PlanError as error:
+        raise PlanError(f"{plan_path} was changed: {error}") from None
+    if stored.fingerprint != document["fingerprint"]:
+        raise PlanError(f"{plan_path} was changed by hand: its plan does not match its fingerprint")
+    runs = document.get("runs")
+    runs = [] if runs is None else runs
+    if not isinstance(runs, list) or not all(
+            isinstance(r, dict) and type(r.get("run")) is int and r["run"] >= 1 for r in runs):
+        raise PlanError(f"{plan_path} was changed: runs must be a list of mappings, each with its run number (a "
+                        "whole number >= 1)")
+    return stored, runs
+
+
+def folder_state(*, out: str | os.PathLike[str], plan: Plan, resume: bool, overwrite: bool = False) -> FolderState:
+    """Check that ``plan`` may run in folder ``out`` and return what is already there.
+
+    A new campaign needs a folder that does not exist yet or is empty (or, with ``overwrite``, one that holds no
+    campaign: its campaign-named files are then replaced, others kept); ``resume`` needs a campaign folder started
+    with the same plan (same fingerprint). The folder's entries are checked (:func:`check_folder`), and its
+    ``plan.yaml`` and ``trials.csv`` are read strictly: a file changed by hand is refused, not trusted.
+
+    Raises
+    ------
+    PlanError
+        ``out`` is a file or a symbolic link, or holds one; holds a campaign and ``resume`` is not set; is not
+        empty, holds no campaign, and neither ``overwrite`` nor ``resume`` is set; does not exist, or holds no
+        campaign, and ``resume`` is set; its plan file or trials.csv is malformed or was changed; or the plan differs
+        from the one the folder was started with (the message names the keys that differ).
+    """
     out = Path(out)
     plan_path = out / PLAN_FILE
+    if out.is_symlink():
+        raise PlanError(f"--out {out} is a symbolic link; give the folder itself")
     if out.exists() and not out.is_dir():
         raise PlanError(f"--out {out} is a file; give a folder")
-    if not plan_path.exists():
+    recorded_runs = check_folder(out=out) if out.is_dir() else []
+    if not os.path.lexists(plan_path):
         if resume:
             raise PlanError(f"nothing to resume: {out} holds no campaign ({PLAN_FILE} missing)")
-        if out.exists() and any(out.iterdir()):
-            raise PlanError(f"--out {out} exists and is not empty; give a new folder")
-        return FolderState(records=[], runs=[], next_run=1)
+        if out.exists() and any(out.iterdir()) and not overwrite:
+            raise PlanError(f"--out {out} exists and is not empty; give a new folder (or --overwrite to start a "
+                            "campaign in it, replacing its campaign files)")
+        return FolderState(records=[], runs=[], next_run=max(recorded_runs, default=0) + 1)
     if not resume:
         raise PlanError(f"{out} holds a campaign already: give --resume to finish it, or another --out")
-    try:
-        document = yaml.safe_load(plan_path.read_text(encoding="utf-8")) or {}
-    except (OSError, yaml.YAMLError) as error:
-        raise PlanError(f"cannot read {plan_path}: {' '.join(str(error).split())}") from None
-    if not isinstance(document, dict):
-        raise PlanError(f"{plan_path} is not a campaign's plan file")
-    if document.get("fingerprint") != plan.fingerprint:
-        changed = _differences(document.get("plan") or {}, plan.to_dict())
+    document = _yaml_file(path=plan_path, max_bytes=MAX_PLAN_FILE_BYTES, what="the campaign's plan file")
+    stored, runs = _plan_file_runs(document, plan_path)
+    if stored.fingerprint != plan.fingerprint:
+        changed = _differences(stored.to_dict(), plan.to_dict())
         raise PlanError(f"the plan differs from the one {out} was started with (changed: "
                         f"{', '.join(changed) or 'fingerprint'}); a campaign folder holds one plan: run the changed "
                         f"plan with another --out")
@@ -646,8 +780,13 @@ def folder_state(*, out: str | os.PathLike[str], plan: Plan, resume: bool) -> Fo
     if len(ids) != len(set(ids)):
         raise PlanError(f"{out / TRIALS_FILE} lists a trial twice")
     pending_trials(plan=plan, done_ids=ids)  # every recorded trial must be one of the plan's
-    runs = list(document.get("runs") or [])
-    next_run = max([int(r.get("run", 0)) for r in runs] + [max([r.run for r in records], default=0)]) + 1
+    trials = {t.trial_id: t for t in trials_of(plan=plan)}
+    for r in records:
+        t = trials[r.trial_id]
+        if (r.index, r.kind, r.repeat) != (t.index, t.kind, t.repeat):
+            raise PlanError(f"{out / TRIALS_FILE} was changed: trial {r.trial_id} has index, kind or repeat other "
+                            "than the plan's")
+    next_run = max([r["run"] for r in runs] + [r.run for r in records] + recorded_runs, default=0) + 1
     return FolderState(records=records, runs=runs, next_run=next_run)
 
 
@@ -655,12 +794,7 @@ def write_plan_file(*, path: str | os.PathLike[str], plan: Plan, runs: Sequence[
     """Write ``plan.yaml``: the normalised plan, its fingerprint and ``runs`` (one mapping per run: its recording,
     start and end, how it ended, the model of the open-loop predictions and every rollflap node's parameters);
     atomically (a crash leaves the old file or the new one)."""
-    import yaml
-
-    path = Path(path)
     document = {"fingerprint": plan.fingerprint, "n_trials": plan.n_trials, "plan": plan.to_dict(),
                 "runs": [dict(r) for r in runs]}
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("# rollflap campaign: the plan as run (defaults filled in) and, per run, the nodes' parameters\n"
-                   + yaml.safe_dump(document, sort_keys=False, allow_unicode=True), encoding="utf-8")
-    os.replace(tmp, path)
+    _write_own(path=path, data="# rollflap campaign: the plan as run (defaults filled in) and, per run, the nodes' "
+                               "parameters\n" + dump_yaml(document))

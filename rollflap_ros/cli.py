@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import io
 import json
 import math
 import sys
@@ -18,10 +19,12 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .files.writing import check_output, write_figure, write_file
+from .model import checks
 from .model.dynamics import simulate
-from .model.kinematics import PROFILES
+from .model.kinematics import MAX_SWEEP, PROFILES
 from .model.maps import RollMap, feasible_boundary, roll_map
-from .model.params import ModelParams
+from .model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, ModelParams
 from .model.zero_momentum import RULES, solve_peak_times
 
 SUBCOMMAND_MODULES: tuple[str, ...] = ("rollflap_ros.cli_plan", "rollflap_ros.cli_emulate", "rollflap_ros.cli_command",
@@ -29,14 +32,55 @@ SUBCOMMAND_MODULES: tuple[str, ...] = ("rollflap_ros.cli_plan", "rollflap_ros.cl
                                         "rollflap_ros.cli_campaign", "rollflap_ros.cli_fly")
 
 
+def ranged(low: float, high: float = math.inf, *, unit: str = "", above: bool = False, below: bool = False,
+           zero: bool = False, integer: bool = False) -> type[argparse.Action]:
+    """The argparse ``action=`` of every numeric flag: it stores the flag's number if it is finite and in [low, high].
+
+    ``above``/``below`` leave out ``low``/``high``; ``high=math.inf`` sets no upper bound (the number must still be
+    finite); ``zero`` accepts 0 as well (a flag whose 0 means "the default"); ``integer`` parses an int. With
+    ``nargs`` every value is checked. Anything else (not a number, NaN, ±inf, out of the range) raises ValueError
+    "<prog>: <flag> must be <range>, got <text>" (:func:`rollflap_ros.model.checks.fail`) out of ``parse_args``,
+    which :func:`main` prints with exit status 2, before the subcommand runs (so before any ROS import).
+    """
+    def shown(bound: float) -> str:
+        return str(bound) if isinstance(bound, int) else f"{bound:g}"
+
+    if high == math.inf:
+        interval = f"finite and {'>' if above else '>='} {shown(low)}"
+    else:
+        interval = f"within {'(' if above else '['}{shown(low)}, {shown(high)}{')' if below else ']'}"
+    requirement = ("0 or " if zero else "") + ("an integer " if integer else "") + interval
+    requirement += f" {unit}" if unit else ""
+
+    def number(flag: str, text: str) -> float:
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            value = math.nan
+        inside = ((low < value if above else low <= value) and (value < high if below else value <= high)
+                  and (integer or math.isfinite(value)))
+        if not (inside or (zero and value == 0)):
+            checks.fail(flag, requirement, text)
+        return value
+
+    class Ranged(argparse.Action):
+        def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: Any,
+                     option_string: str | None = None) -> None:
+            flag = f"{parser.prog}: {option_string or self.dest}"
+            setattr(namespace, self.dest, [number(flag, v) for v in values] if isinstance(values, list)
+                    else number(flag, values))
+
+    return Ranged
+
+
 def _add_model_arguments(parser: argparse.ArgumentParser, *, several: bool = False) -> None:
     nargs = "+" if several else None
     more = " (several values: one map each, overlaid)" if several else ""
-    parser.add_argument("--c-star", type=float, nargs=nargs, default=[1.0] if several else 1.0,
+    parser.add_argument("--c-star", action=ranged(*C_STAR_RANGE), nargs=nargs, default=[1.0] if several else 1.0,
                         help=f"aerodynamic parameter C* (default 1){more}")
-    parser.add_argument("--i-star", type=float, nargs=nargs, default=[0.0] if several else 0.0,
+    parser.add_argument("--i-star", action=ranged(*I_STAR_RANGE), nargs=nargs, default=[0.0] if several else 0.0,
                         help=f"relative wing inertia I* (default 0){more}")
-    parser.add_argument("--u", type=float, nargs=nargs, default=[0.0] if several else 0.0,
+    parser.add_argument("--u", action=ranged(*U_STAR_RANGE), nargs=nargs, default=[0.0] if several else 0.0,
                         help=f"forward-speed parameter U = V_inf t_f / s (default 0){more}")
     parser.add_argument("--profile", choices=PROFILES, default="triangular", help="down-stroke family")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -44,7 +88,8 @@ def _add_model_arguments(parser: argparse.ArgumentParser, *, several: bool = Fal
 
 def _add_rule_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rule", choices=RULES, default="mirror", help="zero-momentum peak-time rule")
-    parser.add_argument("--peak-min", type=float, default=0.0, help="peak times limited to [p, 1 - p] (default 0)")
+    parser.add_argument("--peak-min", action=ranged(0.0, 0.5, below=True), default=0.0,
+                        help="peak times limited to [p, 1 - p] (default 0)")
 
 
 def _params(args: argparse.Namespace) -> ModelParams:
@@ -74,12 +119,17 @@ def _figure(nrows: int = 1, ncols: int = 1, **kwargs: Any):
     return plt.subplots(nrows, ncols, **kwargs)
 
 
-def _save(fig: Any, path: str) -> None:
+def _save(fig: Any, path: str, *, overwrite: bool) -> None:
+    import matplotlib.pyplot as plt
+
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    try:
+        write_figure(figure=fig, path=path, overwrite=overwrite, dpi=120, what="the plot")
+    finally:
+        plt.close(fig)
 
 
-def _plot_trajectory(traj: Any, params: ModelParams, path: str) -> None:
+def _plot_trajectory(traj: Any, params: ModelParams, path: str, *, overwrite: bool) -> None:
     """The paper's Fig. 6: roll, roll rate and both wings against t/t_f."""
     fig, axes = _figure(3, 1, figsize=(6.0, 7.0), sharex=True)
     axes[0].plot(traj.tau, np.degrees(traj.roll), "k")
@@ -93,11 +143,13 @@ def _plot_trajectory(traj: Any, params: ModelParams, path: str) -> None:
     axes[2].set_xlabel("t / t_f")
     axes[2].legend()
     axes[0].set_title(f"{traj.profile}, C*={params.c_star:g}, I*={params.i_star:g}, U={params.u_star:g}")
-    _save(fig, path)
+    _save(fig, path, overwrite=overwrite)
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """One down-stroke by the adaptive reference integrator."""
+    if args.plot:
+        check_output(path=args.plot, overwrite=args.overwrite, what="--plot")
     params = _params(args)
     traj = simulate(params=params, profile=args.profile, sweep_right=math.radians(args.sweep_right_deg),
                     sweep_left=math.radians(args.sweep_left_deg), peak_right=args.peak_right,
@@ -112,7 +164,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         "roll_peak_deg": math.degrees(float(traj.roll[peak])), "roll_peak_tau": float(traj.tau[peak]),
     }
     if args.plot:
-        _plot_trajectory(traj, params, args.plot)
+        _plot_trajectory(traj, params, args.plot, overwrite=args.overwrite)
         record["plot"] = args.plot
     _print(record, args.json)
     return 0
@@ -152,7 +204,7 @@ def _varied(args: argparse.Namespace) -> tuple[str, list[ModelParams]]:
     return name, [ModelParams(**{**base, **({name: v} if name else {})}) for v in values]
 
 
-def _plot_map(rmap: RollMap, path: str) -> None:
+def _plot_map(rmap: RollMap, path: str, *, overwrite: bool) -> None:
     """The paper's Fig. 7: contours of ψ(1), grey where infeasible, the 45° line; Δφ_L across, Δφ_r up."""
     fig, ax = _figure(figsize=(6.0, 5.2))
     deg = np.degrees(rmap.sweeps)
@@ -168,13 +220,13 @@ def _plot_map(rmap: RollMap, path: str) -> None:
     p = rmap.params
     ax.set_title(f"ψ(t_f) (deg): {rmap.profile}, {rmap.rule}, C*={p.c_star:g}, I*={p.i_star:g}, U={p.u_star:g}")
     ax.set_aspect("equal")
-    _save(fig, path)
+    _save(fig, path, overwrite=overwrite)
 
 
 _LABELS = {"c_star": "C*", "i_star": "I*", "u_star": "U"}
 
 
-def _plot_boundaries(maps: list[RollMap], name: str, path: str) -> None:
+def _plot_boundaries(maps: list[RollMap], name: str, path: str, *, overwrite: bool) -> None:
     """The paper's Figs. 8–10: the feasible-region boundaries of several maps overlaid."""
     fig, ax = _figure(figsize=(6.0, 5.2))
     for rmap in maps:
@@ -193,11 +245,14 @@ def _plot_boundaries(maps: list[RollMap], name: str, path: str) -> None:
     ax.set_title(f"feasible band (between the lines): {maps[0].profile}, {fixed}")
     ax.set_aspect("equal")
     ax.legend(fontsize=8)
-    _save(fig, path)
+    _save(fig, path, overwrite=overwrite)
 
 
 def cmd_map(args: argparse.Namespace) -> int:
     """Feasibility maps over the sweep square; a plot, an npz file and a summary."""
+    for flag, path in (("--out", args.out), ("--npz", args.npz)):
+        if path:  # before the maps, which can take minutes
+            check_output(path=path, overwrite=args.overwrite, what=flag)
     name, param_sets = _varied(args)
     maps, records = [], []
     for params in param_sets:
@@ -215,16 +270,18 @@ def cmd_map(args: argparse.Namespace) -> int:
         maps.append(rmap)
     if args.out:
         if name:
-            _plot_boundaries(maps, name, args.out)
+            _plot_boundaries(maps, name, args.out, overwrite=args.overwrite)
         else:
-            _plot_map(maps[0], args.out)
+            _plot_map(maps[0], args.out, overwrite=args.overwrite)
     if args.npz:
+        arrays = io.BytesIO()
         np.savez_compressed(
-            args.npz, sweeps_rad=maps[0].sweeps, roll_rad=np.stack([m.roll for m in maps]),
+            arrays, sweeps_rad=maps[0].sweeps, roll_rad=np.stack([m.roll for m in maps]),
             feasible=np.stack([m.feasible for m in maps]), peak_right=np.stack([m.peak_right for m in maps]),
             peak_left=np.stack([m.peak_left for m in maps]),
             **{key: np.array([getattr(m.params, key) for m in maps]) for key in ("c_star", "i_star", "u_star")},
         )
+        write_file(path=args.npz, data=arrays.getvalue(), overwrite=args.overwrite, what="--npz")
     summary = {"profile": args.profile, "rule": args.rule, "peak_min": args.peak_min,
                "resolution_deg": args.resolution_deg, "max_sweep_deg": args.max_sweep_deg,
                "varied": name or None, "out": args.out, "npz": args.npz, "maps": records}
@@ -242,30 +299,37 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``rollflap`` parser: the built-in subcommands and those of :data:`SUBCOMMAND_MODULES`."""
     parser = argparse.ArgumentParser(prog="rollflap", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    sweep = ranged(0.0, math.degrees(MAX_SWEEP), unit="deg")
 
     p = sub.add_parser("simulate", help="one down-stroke (the paper's Fig. 6)", description=cmd_simulate.__doc__)
     _add_model_arguments(p)
-    p.add_argument("--sweep-right-deg", type=float, required=True, help="right-wing sweep in deg")
-    p.add_argument("--sweep-left-deg", type=float, required=True, help="left-wing sweep in deg")
-    p.add_argument("--peak-right", type=float, required=True, help="right peak time, fraction of the stroke")
-    p.add_argument("--peak-left", type=float, required=True, help="left peak time, fraction of the stroke")
+    p.add_argument("--sweep-right-deg", action=sweep, required=True, help="right-wing sweep in deg")
+    p.add_argument("--sweep-left-deg", action=sweep, required=True, help="left-wing sweep in deg")
+    p.add_argument("--peak-right", action=ranged(0.0, 1.0), required=True,
+                   help="right peak time, fraction of the stroke")
+    p.add_argument("--peak-left", action=ranged(0.0, 1.0), required=True, help="left peak time, fraction of the stroke")
     p.add_argument("--plot", metavar="FILE.png", help="write the Fig. 6 plot")
+    p.add_argument("--overwrite", action="store_true", help="replace the --plot file if it exists")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("solve", help="zero-momentum peak times for a sweep pair", description=cmd_solve.__doc__)
     _add_model_arguments(p)
     _add_rule_arguments(p)
-    p.add_argument("--sweep-right-deg", type=float, required=True, help="right-wing sweep in deg")
-    p.add_argument("--sweep-left-deg", type=float, required=True, help="left-wing sweep in deg")
+    p.add_argument("--sweep-right-deg", action=sweep, required=True, help="right-wing sweep in deg")
+    p.add_argument("--sweep-left-deg", action=sweep, required=True, help="left-wing sweep in deg")
     p.set_defaults(func=cmd_solve)
 
     p = sub.add_parser("map", help="feasibility map (Figs. 7-10)", description=cmd_map.__doc__)
     _add_model_arguments(p, several=True)
     _add_rule_arguments(p)
-    p.add_argument("--resolution-deg", type=float, required=True, help="grid spacing in deg")
-    p.add_argument("--max-sweep-deg", type=float, default=160.0, help="largest sweep in deg (default 160)")
+    # 0.1 deg is already 1.3 million sweep pairs (minutes); finer is a typo, not a map.
+    p.add_argument("--resolution-deg", action=ranged(0.1, math.degrees(MAX_SWEEP), unit="deg"), required=True,
+                   help="grid spacing in deg")
+    p.add_argument("--max-sweep-deg", action=ranged(0.0, math.degrees(MAX_SWEEP), above=True, unit="deg"),
+                   default=160.0, help="largest sweep in deg (default 160)")
     p.add_argument("--out", metavar="FILE.png", help="write the map (or the boundary overlay)")
     p.add_argument("--npz", metavar="FILE.npz", help="write the arrays (rad) to an npz file")
+    p.add_argument("--overwrite", action="store_true", help="replace the --out and --npz files if they exist")
     p.set_defaults(func=cmd_map)
 
     for module in SUBCOMMAND_MODULES:
@@ -275,7 +339,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``rollflap``; returns the exit status (2 for bad input, with the reason on stderr)."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except ValueError as exc:  # a numeric flag out of its range (ranged); usage errors exit in argparse itself
+        print(exc, file=sys.stderr)
+        return 2
     try:
         status = args.func(args)
     except ValueError as exc:

@@ -52,6 +52,8 @@ POLL = 0.002
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``campaign`` on an argparse sub-parser collection and return its parser."""
+    from rollflap_ros.cli import ranged
+
     parser = subparsers.add_parser(
         "campaign", help="fly a plan of trials on the running rig (sim or driver) and record everything",
         description=__doc__.split("\n\n")[0],
@@ -62,12 +64,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     parser.add_argument("--out", required=True, metavar="DIR", help="the campaign folder (new, or --resume)")
     parser.add_argument("--resume", action="store_true",
                         help="finish the plan in an existing DIR; no trial is flown twice")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="start a new campaign in an existing DIR that is not empty but holds no campaign (its "
+                             "campaign-named files are replaced, others kept)")
     parser.add_argument("--json", action="store_true", help="print the result as JSON (and no progress bar)")
     parser.add_argument("--namespace", default="/", help="ROS namespace of the rig, e.g. /rig_a (default: the root)")
-    parser.add_argument("--timeout", type=float, default=10.0, metavar="S",
+    parser.add_argument("--timeout", action=ranged(0.0, 3600.0, above=True, unit="s"), default=10.0, metavar="S",
                         help="wall-clock seconds to wait for each trial's answer before it is recorded as a timeout "
                              "(default 10)")
-    parser.add_argument("--wait", type=float, default=20.0, metavar="S",
+    parser.add_argument("--wait", action=ranged(0.0, 3600.0, above=True, unit="s"), default=20.0, metavar="S",
                         help="how long to wait for the rig (and the planner) to show up (default 20 s)")
     parser.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None,
                         help="ROS arguments for the campaign's nodes, e.g. --ros-args -r __ns:=/rig_a (last)")
@@ -384,7 +389,7 @@ def run(args: argparse.Namespace) -> int:
     """Check the plan and the folder, fly what is pending, write the files; return the exit status."""
     _check(args)
     plan = load_plan(path=args.plan)
-    state = folder_state(out=args.out, plan=plan, resume=args.resume)
+    state = folder_state(out=args.out, plan=plan, resume=args.resume, overwrite=args.overwrite)
     pending = pending_trials(plan=plan, done_ids=[r.trial_id for r in state.records])
     if not pending:
         out = Path(args.out)

@@ -9,15 +9,21 @@ import argparse
 import json
 import math
 
+from rollflap_ros.cli import ranged
+from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
+
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser("command", help="send a roll command to a running planner (and sim or driver)",
                                    description=__doc__.splitlines()[0])
-    parser.add_argument("--roll-deg", type=float, required=True, help="requested roll [deg], + is a right bank")
-    parser.add_argument("--stroke-duration", type=float, default=0.0,
+    # One down-stroke: half a turn at most either way (as `rollflap plan` and a campaign plan's roll_deg).
+    parser.add_argument("--roll-deg", action=ranged(-180.0, 180.0, unit="deg"), required=True,
+                        help="requested roll [deg], + is a right bank")
+    parser.add_argument("--stroke-duration", action=ranged(*STROKE_DURATION_RANGE, unit="s", zero=True), default=0.0,
                         help="down-stroke duration [s]; 0 = the planner's default")
-    parser.add_argument("--timeout", type=float, default=10.0, help="how long to wait for the planner [s]")
-    parser.add_argument("--rig-timeout", type=float, default=2.0,
+    parser.add_argument("--timeout", action=ranged(0.0, 3600.0, above=True, unit="s"), default=10.0,
+                        help="how long to wait for the planner [s]")
+    parser.add_argument("--rig-timeout", action=ranged(0.0, 3600.0, unit="s"), default=2.0,
                         help="how long to wait for a sim or driver to fly the stroke [s]; 0 = plan only")
     parser.add_argument("--namespace", default="/",
                         help="ROS namespace of the rig's planner and sim or driver, e.g. /rig_a (default: the root)")

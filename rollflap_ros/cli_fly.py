@@ -20,6 +20,8 @@ import sys
 import time
 from typing import Any
 
+from rollflap_ros.cli import ranged
+from rollflap_ros.control.goal import MAX_STROKES_RANGE, TOLERANCE_RANGE
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 
 __all__ = ["add_parser", "run"]
@@ -34,16 +36,19 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``fly`` on an argparse sub-parser collection and return its parser."""
     parser = subparsers.add_parser("fly", help="fly the body to a roll angle through roll_controller (closed loop)",
                                    description=__doc__.split("\n\n")[0])
-    parser.add_argument("--roll-deg", type=float, required=True,
+    # Any finite target is a goal to the controller (it flies max_strokes); ten turns either way is the sane end.
+    parser.add_argument("--roll-deg", action=ranged(-3600.0, 3600.0, unit="deg"), required=True,
                         help="target roll [deg], + is a right bank; absolute as roll_state measures it")
     parser.add_argument("--relative", action="store_true", help="the target is measured from the roll at acceptance")
-    parser.add_argument("--tolerance-deg", type=float, default=0.0,
+    parser.add_argument("--tolerance-deg", action=ranged(*map(math.degrees, TOLERANCE_RANGE), unit="deg", zero=True),
+                        default=0.0,
                         help="done within this of the target [deg], the body at rest; 0 = the controller's default")
-    parser.add_argument("--max-strokes", type=int, default=0, help="most strokes; 0 = the controller's default")
-    parser.add_argument("--stroke-duration", type=float, default=0.0,
+    parser.add_argument("--max-strokes", action=ranged(*MAX_STROKES_RANGE, zero=True, integer=True), default=0,
+                        help="most strokes; 0 = the controller's default")
+    parser.add_argument("--stroke-duration", action=ranged(*STROKE_DURATION_RANGE, unit="s", zero=True), default=0.0,
                         help="down-stroke duration [s]; 0 = the controller's default")
     parser.add_argument("--namespace", default="/", help="ROS namespace of the controller, e.g. /rig_a (default: /)")
-    parser.add_argument("--timeout", type=float, default=30.0, metavar="S",
+    parser.add_argument("--timeout", action=ranged(0.0, 3600.0, above=True, unit="s"), default=30.0, metavar="S",
                         help="longest wall-clock wait for the controller to appear, and then between two of its "
                              "answers (acceptance, feedback, result) [s] (default 30)")
     parser.add_argument("--json", action="store_true", help="print JSON lines instead of text")

@@ -21,6 +21,9 @@ from rollflap_ros.model.identify import IdentificationResult, RigRecording, iden
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import (BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, C_STAR_RANGE, I_STAR_RANGE,
                                        U_STAR_RANGE, ModelParams, PhysicalParams)
+from rollflap_ros.files.mcap_bounds import open_mcap
+from rollflap_ros.files.writing import check_output, write_file
+from rollflap_ros.files.yaml_doc import dump_yaml
 from rollflap_ros.recording import mcap_files, read_messages
 
 __all__ = ["add_parser", "read_recordings", "run_identify", "run_params", "solve_physical", "write_params"]
@@ -35,6 +38,8 @@ FLY_C_STAR, BIRD_BAT_C_STAR = 0.1, 0.5
 
 def add_parser(subparsers: Any) -> None:
     """Register ``identify`` and ``params`` on an argparse sub-parser collection."""
+    from rollflap_ros.cli import ranged
+
     p = subparsers.add_parser(
         "identify", help="fit C*, I* and the roll bias to recorded /roll_state (MCAP)",
         description="Fit C*, I*, a roll-encoder bias (and U with --fit-u) to recorded /roll_state by output error; "
@@ -44,15 +49,18 @@ def add_parser(subparsers: Any) -> None:
                    help="RollState topic: a full name (/rig_a/roll_state) or a last part (default roll_state)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.add_argument("--write-params", metavar="FILE.yaml",
-                   help="write c_star, i_star, u_star, stroke_duration as a ROS 2 parameter file (--params-file)")
+                   help="write c_star, i_star, u_star, stroke_duration as a ROS 2 parameter file (--params-file); "
+                        "an existing file only with --overwrite, a symbolic link never")
+    p.add_argument("--overwrite", action="store_true", help="replace the --write-params file if it exists")
     speed = p.add_mutually_exclusive_group()
-    speed.add_argument("--u-star", type=float, default=0.0,
+    speed.add_argument("--u-star", action=ranged(*U_STAR_RANGE), default=0.0,
                        help="forward-speed parameter U at --reference-duration, held fixed (default 0: no free stream)")
     speed.add_argument("--fit-u", action="store_true", help="fit U too (strokes of several wing speeds needed)")
-    p.add_argument("--reference-duration", type=float, metavar="S",
+    p.add_argument("--reference-duration", action=ranged(*STROKE_DURATION_RANGE, unit="s"), metavar="S",
                    help="stroke duration t_f [s] at which U is given or reported, and the parameter file's "
                         "stroke_duration (default: the strokes' median duration, to 1 ms)")
-    p.add_argument("--i-star", type=float, help="fix I* at this value instead of fitting it (symmetric strokes)")
+    p.add_argument("--i-star", action=ranged(*I_STAR_RANGE),
+                   help="fix I* at this value instead of fitting it (symmetric strokes)")
     p.add_argument("--starts-centred", action="store_true",
                    help="each recording begins with the body at rest at the rig's zero (pins the bias on a rig "
                         "that never re-centres)")
@@ -69,19 +77,25 @@ def add_parser(subparsers: Any) -> None:
         description="C* = rho C_N0 c s^4 / (8 I_b), I* = I_w / I_b, U = V_inf t_f / s. Give the physical values for "
                     "C*, I*, U, or some of C*, I*, U with enough physical values for the rest. SI units; s is the "
                     "wing length from the roll axis to the tip (half the tip-to-tip span).")
-    q.add_argument("--air-density", type=float, metavar="RHO", help="air density rho [kg/m^3]")
-    q.add_argument("--mean-chord", type=float, metavar="C", help="mean wing chord c [m]")
-    q.add_argument("--wing-length", type=float, metavar="S",
+    q.add_argument("--air-density", action=ranged(0.0, above=True, unit="kg/m^3"), metavar="RHO",
+                   help="air density rho [kg/m^3]")
+    q.add_argument("--mean-chord", action=ranged(0.0, above=True, unit="m"), metavar="C", help="mean wing chord c [m]")
+    q.add_argument("--wing-length", action=ranged(0.0, above=True, unit="m"), metavar="S",
                    help="wing length s from the roll axis to the wing tip [m] (half the tip-to-tip span)")
-    q.add_argument("--body-inertia", type=float, metavar="I_B", help="body roll inertia I_b [kg m^2]")
-    q.add_argument("--wing-inertia", type=float, metavar="I_W", help="roll inertia of ONE wing I_w [kg m^2]")
-    q.add_argument("--airspeed", type=float, metavar="V", help="forward speed V_inf [m/s] (default 0 if U not given)")
-    q.add_argument("--stroke-duration", type=float, metavar="T", help="stroke duration t_f [s] (default 0.1)")
-    q.add_argument("--c-n0", type=float, metavar="C_N0", help="normal-force slope of C_N = C_N0 sin(alpha) "
-                                                               "(default 2, the paper's)")
-    q.add_argument("--c-star", type=float, help="aerodynamic parameter C*")
-    q.add_argument("--i-star", type=float, help="relative wing inertia I* (per wing)")
-    q.add_argument("--u", "--u-star", dest="u_star", type=float, help="forward-speed parameter U = V_inf t_f / s")
+    q.add_argument("--body-inertia", action=ranged(0.0, above=True, unit="kg m^2"), metavar="I_B",
+                   help="body roll inertia I_b [kg m^2]")
+    q.add_argument("--wing-inertia", action=ranged(0.0, unit="kg m^2"), metavar="I_W",
+                   help="roll inertia of ONE wing I_w [kg m^2]")
+    q.add_argument("--airspeed", action=ranged(0.0, unit="m/s"), metavar="V",
+                   help="forward speed V_inf [m/s] (default 0 if U not given)")
+    q.add_argument("--stroke-duration", action=ranged(*STROKE_DURATION_RANGE, unit="s"), metavar="T",
+                   help="stroke duration t_f [s] (default 0.1)")
+    q.add_argument("--c-n0", action=ranged(0.0, above=True), metavar="C_N0",
+                   help="normal-force slope of C_N = C_N0 sin(alpha) (default 2, the paper's)")
+    q.add_argument("--c-star", action=ranged(*C_STAR_RANGE), help="aerodynamic parameter C*")
+    q.add_argument("--i-star", action=ranged(*I_STAR_RANGE), help="relative wing inertia I* (per wing)")
+    q.add_argument("--u", "--u-star", dest="u_star", action=ranged(*U_STAR_RANGE),
+                   help="forward-speed parameter U = V_inf t_f / s")
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
     q.set_defaults(func=run_params)
 
@@ -100,7 +114,7 @@ def _topics(path: Path) -> dict[str, str] | None:
     """Topic → schema name of the channels in one MCAP file (None: no readable summary, e.g. a cut-off file)."""
     from mcap.reader import make_reader
 
-    with open(path, "rb") as stream:
+    with open_mcap(path=path) as stream:
         try:
             summary = make_reader(stream).get_summary()
         except Exception:  # noqa: BLE001 - any unreadable summary: read the file through instead
@@ -133,6 +147,32 @@ def _match_topic(available: dict[str, str], topic: str, path: Path) -> str | Non
     return candidates[0]
 
 
+_SAMPLE_FIELDS = ("roll", "roll_rate", "wing_right", "wing_left")
+
+
+def _sample_row(rec: Any, path: Path) -> tuple[int, float, float, float, float]:
+    """(stamp [ns], roll, roll rate, right wing, left wing) of one RollState as the file's own schema decoded it.
+
+    The header stamp when non-zero (the rig's own clock), else the log time. A schema that lacks a field, or gives
+    it a type that is not a number, is refused with the field's name.
+    """
+    msg = rec.msg
+    try:
+        stamp = msg.header.stamp
+        ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+    except (AttributeError, TypeError, ValueError):
+        raise ValueError(f"{path}: {rec.topic} messages have no header.stamp of sec and nanosec (the file's "
+                         f"{ROLL_STATE_TYPE} schema is not this package's)") from None
+    values = []
+    for name in _SAMPLE_FIELDS:
+        value = getattr(msg, name, None)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{path}: {rec.topic} messages have no number field {name!r} (the file's "
+                             f"{ROLL_STATE_TYPE} schema is not this package's)")
+        values.append(float(value))
+    return (ns if ns != 0 else int(rec.log_time_ns), *values)
+
+
 def read_recordings(*, paths: Sequence[str], topic: str = "roll_state") -> tuple[list[RigRecording], list[str]]:
     """One :class:`RigRecording` per MCAP file that has the RollState topic.
 
@@ -152,12 +192,7 @@ def read_recordings(*, paths: Sequence[str], topic: str = "roll_state") -> tuple
             messages = _read_messages(path, [name]) if name is not None else []
         if name is None:
             continue
-        rows = []
-        for rec in messages:
-            stamp = rec.msg.header.stamp
-            ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-            rows.append((ns if ns != 0 else int(rec.log_time_ns), rec.msg.roll, rec.msg.roll_rate,
-                         rec.msg.wing_right, rec.msg.wing_left))
+        rows = [_sample_row(rec, path) for rec in messages]
         if not rows:
             continue
         t_ns = np.array([r[0] for r in rows], dtype=np.int64)
@@ -176,7 +211,7 @@ def _clipped(value: float, bounds: tuple[float, float]) -> float:
     return float(np.clip(value, *bounds))
 
 
-def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]:
+def write_params(*, path: str, result: IdentificationResult, overwrite: bool = False) -> dict[str, float]:
     """Write a ROS 2 parameter file for every node (``/**``) with the identified model; returns the values.
 
     Every value is written as a float (rclpy refuses an integer for a double parameter), clipped into the nodes'
@@ -186,9 +221,10 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
     ignores the parameters it does not declare (launch_scripts/rollflap.yaml's own rule), so the planner, whose
     model has no friction, ignores them while the sim flies with them. Not fitted, they are not written: the fit
     assumed none, which says nothing of the rig, and must not overwrite a sim's own friction.
-    """
-    import yaml
 
+    The file is written through :func:`rollflap_ros.files.writing.write_file`: an existing file is replaced only
+    with ``overwrite``, a symbolic link never (``FileRefused``, a ``ValueError``).
+    """
     values = {
         "c_star": _clipped(result.c_star, C_STAR_RANGE),
         "i_star": _clipped(result.i_star, I_STAR_RANGE),
@@ -206,7 +242,8 @@ def write_params(*, path: str, result: IdentificationResult) -> dict[str, float]
         b_ci, c_ci = result.bearing_viscous_ci95, result.bearing_coulomb_ci95
         header += (f"# bearing friction (the sim's; the planner ignores it): b 95 % CI [{b_ci[0]:.4g}, "
                    f"{b_ci[1]:.4g}] 1/s, c 95 % CI [{c_ci[0]:.4g}, {c_ci[1]:.4g}] rad/s^2\n")
-    Path(path).write_text(header + yaml.safe_dump({"/**": {"ros__parameters": values}}, sort_keys=False))
+    write_file(path=path, data=header + dump_yaml({"/**": {"ros__parameters": values}}),
+               overwrite=overwrite, what="--write-params")
     return values
 
 
@@ -230,6 +267,8 @@ def run_identify(args: argparse.Namespace) -> int:
     """Read, fit, print (and write the parameter file); exit status 0, or 2 on bad input or undetermined data."""
     if args.u_star and args.reference_duration is None:
         raise ValueError("--u-star needs --reference-duration (the stroke duration U is given at)")
+    if args.write_params:  # before the fit: a refused output costs nothing
+        check_output(path=args.write_params, overwrite=args.overwrite, what="--write-params")
     recordings, files = read_recordings(paths=args.paths, topic=args.topic)
     result = identify(recordings=recordings, u_star=args.u_star, reference_duration=args.reference_duration,
                       fit_u=args.fit_u, i_star=args.i_star, use_measured_rate=not args.ignore_roll_rate,
@@ -242,7 +281,7 @@ def run_identify(args: argparse.Namespace) -> int:
                                "(give --reference-duration to set it)")
     if args.write_params:
         record["params_file"] = args.write_params
-        record["params"] = write_params(path=args.write_params, result=result)
+        record["params"] = write_params(path=args.write_params, result=result, overwrite=args.overwrite)
     print(json.dumps(record, indent=2) if args.json else _table(record))
     return 0
 
@@ -355,9 +394,29 @@ def _paper_regime(c_star: float) -> str:
 
 
 def run_params(args: argparse.Namespace) -> int:
-    """Print the complete physical and dimensionless sets; exit status 2 on missing or contradicting values."""
+    """Print the complete physical and dimensionless sets; exit status 2 on missing or contradicting values, or on
+    values whose C*, I*, U or t_f leave the model's ranges (C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE,
+    STROKE_DURATION_RANGE; the flags themselves are checked as they are parsed)."""
+    from rollflap_ros.model import checks
+
+    ranges = (f"C* within [{C_STAR_RANGE[0]:g}, {C_STAR_RANGE[1]:g}], I* within [{I_STAR_RANGE[0]:g}, "
+              f"{I_STAR_RANGE[1]:g}], U within [{U_STAR_RANGE[0]:g}, {U_STAR_RANGE[1]:g}] and t_f within "
+              f"[{STROKE_DURATION_RANGE[0]:g}, {STROKE_DURATION_RANGE[1]:g}] s")
     given = {k: getattr(args, k) for k in _PHYSICAL + _DIMENSIONLESS}
-    physical, model, assumed = solve_physical(given=given)
+    try:
+        physical, model, assumed = solve_physical(given=given)
+    except OverflowError:  # s**4 of a huge wing length, given or derived
+        raise ValueError(f"the values given overflow a float; they must make {ranges}") from None
+    except ValueError as error:
+        if " must be " not in str(error):  # a value missing, or values contradicting each other
+            raise
+        # The flags are checked, so a value refused on the way is a derived one that overflowed to inf (or NaN) or
+        # underflowed to 0 (checks' "<name> must be ..., got ...").
+        raise ValueError(f"the values given make a value out of range ({error}); they must make {ranges}") from None
+    checks.within("c_star (C* = rho C_N0 c s^4 / (8 I_b))", model.c_star, *C_STAR_RANGE)
+    checks.within("i_star (I* = I_w / I_b)", model.i_star, *I_STAR_RANGE)
+    checks.within("u_star (U = V_inf t_f / s)", model.u_star, *U_STAR_RANGE)
+    checks.within("stroke_duration", physical.stroke_duration, *STROKE_DURATION_RANGE, unit="s")
     record = {**{k: getattr(physical, k) for k in _PHYSICAL}, "kappa": physical.kappa,
               "c_star": model.c_star, "i_star": model.i_star, "u_star": model.u_star,
               "assumed": assumed, "paper_scale": _paper_regime(model.c_star)}

@@ -10,8 +10,9 @@ from typing import Any
 from rollflap_ros.model.dynamics import simulate
 from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlanner
 from rollflap_ros.model.plan import RollPlan
-from rollflap_ros.model.kinematics import PROFILES
-from rollflap_ros.model.params import ModelParams
+from rollflap_ros.cli import ranged
+from rollflap_ros.model.kinematics import MAX_SWEEP, PROFILES, STROKE_DURATION_RANGE
+from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, ModelParams
 from rollflap_ros.model.zero_momentum import RULES
 
 __all__ = ["add_parser", "run"]
@@ -20,16 +21,24 @@ __all__ = ["add_parser", "run"]
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``plan`` on an argparse sub-parser collection and return its parser."""
     parser = subparsers.add_parser("plan", help="plan the down-stroke for a requested roll angle", description=__doc__)
-    parser.add_argument("--roll-deg", type=float, help="requested roll angle psi_des in deg (> 0: right bank)")
+    sweep = ranged(0.0, math.degrees(MAX_SWEEP), above=True, unit="deg")
+    # One down-stroke: half a turn at most either way (a campaign plan's roll_deg range too).
+    parser.add_argument("--roll-deg", action=ranged(-180.0, 180.0, unit="deg"),
+                        help="requested roll angle psi_des in deg (> 0: right bank)")
     parser.add_argument("--range", action="store_true", help="print the reachable roll range")
-    parser.add_argument("--c-star", type=float, default=1.0, help="aerodynamic parameter C* (default 1)")
-    parser.add_argument("--i-star", type=float, default=0.0, help="relative wing inertia I* (default 0)")
-    parser.add_argument("--u", type=float, default=0.0, help="forward-speed parameter U at --stroke-duration")
+    parser.add_argument("--c-star", action=ranged(*C_STAR_RANGE), default=1.0,
+                        help="aerodynamic parameter C* (default 1)")
+    parser.add_argument("--i-star", action=ranged(*I_STAR_RANGE), default=0.0,
+                        help="relative wing inertia I* (default 0)")
+    parser.add_argument("--u", action=ranged(*U_STAR_RANGE), default=0.0,
+                        help="forward-speed parameter U at --stroke-duration")
     parser.add_argument("--profile", choices=PROFILES, default="triangular")
-    parser.add_argument("--stroke-duration", type=float, default=0.1, help="down-stroke duration t_f in s")
-    parser.add_argument("--max-sweep-deg", type=float, default=160.0, help="largest sweep of either wing, deg")
-    parser.add_argument("--peak-time-min", type=float, default=0.05, help="peak times in [p, 1 - p]")
-    parser.add_argument("--nominal-sweep-deg", type=float, default=90.0, help="mean sweep held when possible, deg")
+    parser.add_argument("--stroke-duration", action=ranged(*STROKE_DURATION_RANGE, unit="s"), default=0.1,
+                        help="down-stroke duration t_f in s")
+    parser.add_argument("--max-sweep-deg", action=sweep, default=160.0, help="largest sweep of either wing, deg")
+    parser.add_argument("--peak-time-min", action=ranged(0.0, 0.5, below=True), default=0.05,
+                        help="peak times in [p, 1 - p]")
+    parser.add_argument("--nominal-sweep-deg", action=sweep, default=90.0, help="mean sweep held when possible, deg")
     parser.add_argument("--no-widen", action="store_true", help="never raise the mean sweep")
     parser.add_argument("--rule", choices=RULES, default="mirror", help="peak-time rule")
     parser.add_argument("--json", action="store_true", help="print JSON instead of text")

@@ -17,18 +17,23 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from rollflap_ros.files.writing import check_output
+
 __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``record`` on an argparse sub-parser collection and return its parser."""
+    from rollflap_ros.cli import ranged
+
     parser = subparsers.add_parser("record", help="record the rig's topics and parameters to an MCAP file",
                                    description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC",
                         help="topics to record, relative to --namespace or absolute (default: every topic of the "
                              "package and /diagnostics); other topics are recorded once a publisher appears")
-    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: at Ctrl-C)")
+    parser.add_argument("--duration", action=ranged(0.0, 7 * 86400.0, above=True, unit="s"), metavar="S",
+                        help="stop after S seconds, a week at most (default: at Ctrl-C)")
     parser.add_argument("--namespace", default="/", help="ROS namespace of the rig, e.g. /rig_a (default: the root)")
     parser.add_argument("--compression", choices=("zstd", "lz4", "none"), default="zstd",
                         help="MCAP chunk compression (default zstd; rosbag2 writes none by default)")
@@ -38,16 +43,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 
 def _check(args: argparse.Namespace) -> Path:
-    out = Path(args.out)
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
-    if out.exists() and not args.overwrite:
-        raise ValueError(f"{out} exists (give --overwrite to replace it)")
-    if out.is_dir():
-        raise ValueError(f"{out} is a folder; give a file name, e.g. {out / 'run.mcap'}")
-    if not out.parent.is_dir():
-        raise ValueError(f"no folder {out.parent} to write {out.name} in")
-    return out
+    return check_output(path=args.out, overwrite=args.overwrite, what="--out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     try:
         recorder = Recorder(out=out, topics=args.topics, namespace=args.namespace, compression=args.compression,
-                            log=say)
+                            log=say, overwrite=args.overwrite)
         recorder.start()
         deadline = args.duration
         while not stop.is_set() and recorder.running:

@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from rollflap_ros.files.writing import write_figure
 from rollflap_ros.harness.isolation import isolate_ros_environment
 from rollflap_ros.harness.node_process import NodeProcess, installed_executable
 
@@ -79,7 +80,7 @@ def plot(states, path: Path) -> None:
     ax_wings.grid(True, alpha=0.3)
     fig.suptitle("rollflap_ros demo: planner + simulated rig (/roll_state)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    write_figure(figure=fig, path=path, overwrite=True, what="the demo's figure")  # replaced on every run
 
 
 def closed_loop(out: Path, params_file: Path) -> tuple[bool, str]:
@@ -169,7 +170,7 @@ def plot_closed_loop(states, ends, *, goal_start: float, target: float, path: Pa
     ax_wings.grid(True, alpha=0.3)
     fig.suptitle("rollflap_ros demo: FlyRoll closed loop beyond one stroke's reach, the model corrected in flight")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    write_figure(figure=fig, path=path, overwrite=True, what="the demo's figure")  # replaced on every run
 
 
 def main(argv: list[str] | None = None) -> int:

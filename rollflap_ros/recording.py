@@ -36,6 +36,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
+from rollflap_ros.files import FileRefused
+from rollflap_ros.files.mcap_bounds import open_mcap
+from rollflap_ros.files.writing import create_file
+
 __all__ = [
     "DEFAULT_TOPICS", "PARAMETERS_PREFIX", "RECORDING_METADATA", "ROLLFLAP_NODES", "RecordedMessage", "Recorder",
     "RecordingSummary", "TopicSpec", "mcap_files", "message_definition", "offered_qos_yaml", "parameter_text",
@@ -324,8 +328,8 @@ def mcap_files(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]])
             if not found:
                 raise FileNotFoundError(f"no *.mcap file in {path}")
             files.extend(found)
-        elif path.is_file():
-            files.append(path)
+        elif os.path.lexists(path):
+            files.append(path)  # whatever it is: open_mcap says why if it is not a regular file
         else:
             raise FileNotFoundError(f"no such recording: {path}")
     return files
@@ -349,21 +353,22 @@ def _unfinished_file_messages(path: Path, stream: Any, topics: set[str] | None) 
                                   log_time_ns=message.log_time, publish_time_ns=message.publish_time, msg=decoded)
     except (McapError, struct.error, EOFError) as error:
         # The last chunk was being written when the recorder died: what was flushed before it is all there.
-        warnings.warn(f"{path} was not finished (cut after {count} messages: {error})", stacklevel=4)
+        warnings.warn(f"{path} was not finished (cut after {count} messages: {_short(error)})", stacklevel=4)
         return
+    except Exception as error:  # noqa: BLE001 - the mcap libraries' any other error: a malformed file
+        raise _unreadable(path, count, error) from None
     warnings.warn(f"{path} has no summary section (not finished); read in file order", stacklevel=4)
 
 
 def _file_messages(path: Path, topics: set[str] | None) -> Iterator[RecordedMessage]:
-    from mcap.exceptions import McapError
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    with open(path, "rb") as stream:
+    with open_mcap(path=path) as stream:
         reader = make_reader(stream, decoder_factories=[DecoderFactory()])
         try:
             summary = reader.get_summary()
-        except (McapError, ValueError, OSError):
+        except Exception:  # noqa: BLE001 - no readable summary (a cut file): read it through instead
             yield from _unfinished_file_messages(path, stream, topics)
             return
         if summary is not None:
@@ -388,9 +393,27 @@ def _file_messages(path: Path, topics: set[str] | None) -> Iterator[RecordedMess
             selected = topics  # no summary (an unfinished file): read it through
         if selected is not None and not selected:
             return
-        for schema, channel, message, decoded in reader.iter_decoded_messages(topics=selected, log_time_order=True):
-            yield RecordedMessage(topic=channel.topic, type_name=schema.name if schema else "",
-                                  log_time_ns=message.log_time, publish_time_ns=message.publish_time, msg=decoded)
+        count = 0
+        try:
+            for schema, channel, message, decoded in reader.iter_decoded_messages(topics=selected,
+                                                                                  log_time_order=True):
+                count += 1
+                yield RecordedMessage(topic=channel.topic, type_name=schema.name if schema else "",
+                                      log_time_ns=message.log_time, publish_time_ns=message.publish_time,
+                                      msg=decoded)
+        except Exception as error:  # noqa: BLE001 - the mcap libraries' errors: a malformed file
+            raise _unreadable(path, count, error) from None
+
+
+def _short(error: BaseException, most: int = 120) -> str:
+    """An exception's message, cut to ``most`` characters (a library's message may quote the file)."""
+    text = " ".join(str(error).split())
+    return text if len(text) <= most else text[:most] + "..."
+
+
+def _unreadable(path: Path, count: int, error: BaseException) -> FileRefused:
+    return FileRefused(f"{path} is not a readable recording: after {count} messages, {type(error).__name__}: "
+                       f"{_short(error)}")
 
 
 def read_messages(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
@@ -418,6 +441,10 @@ def read_messages(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str
     ------
     FileNotFoundError
         A path does not exist.
+    FileRefused
+        A file is not a regular file, is larger than ``files.mcap_bounds.MAX_RECORDING_BYTES``, or is malformed
+        (:func:`rollflap_ros.files.mcap_bounds.check_mcap`, or an error of the MCAP reader or decoder); a
+        ``ValueError``.
     ValueError
         A topic asked for by name cannot be decoded (not cdr with a ros2msg schema).
     """
@@ -448,10 +475,15 @@ def read_parameters(path: str | os.PathLike[str]) -> dict[str, dict[str, str]]:
 
     result: dict[str, dict[str, str]] = {}
     for file in mcap_files(path):
-        with open(file, "rb") as stream:
-            for record in make_reader(stream).iter_metadata():
-                if record.name.startswith(PARAMETERS_PREFIX):
-                    result[record.name[len(PARAMETERS_PREFIX):]] = dict(record.metadata)
+        with open_mcap(path=file) as stream:
+            count = 0
+            try:
+                for record in make_reader(stream).iter_metadata():
+                    count += 1
+                    if record.name.startswith(PARAMETERS_PREFIX):
+                        result[record.name[len(PARAMETERS_PREFIX):]] = dict(record.metadata)
+            except Exception as error:  # noqa: BLE001 - the mcap library's errors: a malformed file
+                raise _unreadable(file, count, error) from None
     return result
 
 
@@ -564,7 +596,11 @@ class Recorder:
     Parameters
     ----------
     out
-        The MCAP file to write (created or truncated by :meth:`start`).
+        The MCAP file to write, created by :meth:`start` without following a symbolic link
+        (:func:`rollflap_ros.files.writing.create_file`).
+    overwrite
+        Whether an existing regular file ``out`` is replaced; without it an existing file is refused
+        (``FileRefused``, a ``ValueError``, from :meth:`start`), and a symbolic link is refused either way.
     topics
         Topic names (relative to ``namespace`` or absolute); the package's topics (:data:`DEFAULT_TOPICS`) if None.
         A topic that is not one of those is subscribed once a publisher shows it in the graph, with its type from
@@ -585,7 +621,7 @@ class Recorder:
 
     def __init__(self, *, out: str | os.PathLike[str], topics: Sequence[str] | None = None, namespace: str = "/",
                  compression: str = "zstd", context: Any = None, flush_interval: float = 1.0,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None, overwrite: bool = False) -> None:
         if compression not in ("zstd", "lz4", "none"):
             raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
         if not flush_interval > 0:
@@ -595,6 +631,7 @@ class Recorder:
         from rclpy.validate_topic_name import validate_topic_name
 
         self.path = Path(out)
+        self._overwrite = bool(overwrite)
         self.namespace = _normalise_namespace(namespace)
         try:
             validate_namespace(self.namespace)
@@ -642,7 +679,8 @@ class Recorder:
 
         compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                        "none": CompressionType.NONE}[self._compression]
-        self._stream = open(self.path, "wb")  # noqa: SIM115 - closed by the writer thread at the end
+        self._stream = create_file(path=self.path, overwrite=self._overwrite, what="the recording")  # closed by
+        # the writer thread at the end
         self._writer = Writer(self._stream, compression=compression)
         self._writer.start(profile=PROFILE, library=_library_identifier())
         self._writer.add_metadata("rosbag2", {"ROS_DISTRO": os.environ.get("ROS_DISTRO", "")})

@@ -111,8 +111,8 @@ def test_open_loop_prediction_is_the_models():
     assert t[-1] == pytest.approx(0.2) and q_l[-1] == pytest.approx(math.radians(100))
 
 
-def _record(trial_id: str, index: int, status: str = FLOWN, **values) -> TrialRecord:
-    return TrialRecord(trial_id=trial_id, index=index, kind="roll", repeat=0, command_id=1000 + index,
+def _record(trial_id: str, index: int, status: str = FLOWN, kind: str = "roll", **values) -> TrialRecord:
+    return TrialRecord(trial_id=trial_id, index=index, kind=kind, repeat=0, command_id=1000 + index,
                        status=status, **values)
 
 
@@ -154,7 +154,8 @@ def test_folder_rules_new_resume_and_changed_plan(tmp_path):
         folder_state(out=out, plan=plan, resume=False)
     (out / "stray.txt").unlink()
     write_plan_file(path=out / "plan.yaml", plan=plan, runs=[{"run": 1, "recording": "run-001.mcap"}])
-    write_trials_csv(path=out / "trials.csv", records=[_record("roll00.r0", 0), _record("stroke00.r0", 2)])
+    write_trials_csv(path=out / "trials.csv", records=[_record("roll00.r0", 0),
+                                                                _record("stroke00.r0", 2, kind="open_loop")])
     with pytest.raises(PlanError, match="holds a campaign already: give --resume"):
         folder_state(out=out, plan=plan, resume=False)
     state = folder_state(out=out, plan=plan, resume=True)
@@ -216,3 +217,138 @@ def test_the_shipped_example_plans_load(name):
     plan = load_plan(path=Path(__file__).resolve().parents[1] / "docs" / "examples" / name)
     trials = trials_of(plan=plan)
     assert len({t.trial_id for t in trials}) == len(trials) > 0
+
+
+# ------------------------------------------------------------------------------------------- hostile folders
+
+def _campaign_folder(tmp_path, records=None):
+    plan = parse_plan(data=PLAN)
+    out = tmp_path / "campaign"
+    out.mkdir()
+    write_plan_file(path=out / "plan.yaml", plan=plan, runs=[{"run": 1, "recording": "run-001.mcap"}])
+    write_trials_csv(path=out / "trials.csv", records=records if records is not None else [_record("roll00.r0", 0)])
+    return plan, out
+
+
+@pytest.mark.parametrize("name", ["trials.csv.tmp", "plan.yaml.tmp", "run-002.mcap", "report.png", "notes"])
+def test_a_link_planted_in_a_campaign_folder_is_refused_and_its_target_untouched(tmp_path, name):
+    plan, out = _campaign_folder(tmp_path)
+    outside = tmp_path / "outside"
+    outside.write_text("precious")
+    (out / name).symlink_to(outside)
+    with pytest.raises(PlanError, match=rf"holds a symbolic link, '{name}': a campaign folder holds none"):
+        folder_state(out=out, plan=plan, resume=True)
+    assert outside.read_text() == "precious"
+
+
+def test_the_campaigns_own_files_are_never_written_through_a_link(tmp_path):
+    plan, out = _campaign_folder(tmp_path)
+    outside = tmp_path / "outside"
+    outside.write_text("precious")
+    for name in ("trials.csv", "plan.yaml", "report.png"):
+        (out / name).unlink(missing_ok=True)
+        (out / name).symlink_to(outside)
+    with pytest.raises(PlanError, match="is a symbolic link"):
+        write_trials_csv(path=out / "trials.csv", records=[_record("roll00.r0", 0)])
+    with pytest.raises(PlanError, match="is a symbolic link"):
+        write_plan_file(path=out / "plan.yaml", plan=plan, runs=[])
+    with pytest.raises(PlanError, match="is a symbolic link"):
+        report_figure(records=[], path=out / "report.png")
+    assert outside.read_text() == "precious"
+    (tmp_path / "link").symlink_to(out, target_is_directory=True)
+    with pytest.raises(PlanError, match="is a symbolic link; give the folder itself"):
+        folder_state(out=tmp_path / "link", plan=plan, resume=True)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda d: {**d, "runs": [1, 2]}, "runs must be a list of mappings, each with its run number"),
+    (lambda d: {**d, "runs": [{"run": "2"}]}, "runs must be a list of mappings"),
+    (lambda d: {**d, "plan": [1, 2]}, "not a campaign's plan file"),
+    (lambda d: [d], "not a campaign's plan file"),
+    (lambda d: {**d, "plan": {**d["plan"], "repeats": 3}}, "changed by hand: its plan does not match its fingerprint"),
+    (lambda d: {**d, "plan": {**d["plan"], "rest": "soon"}}, r"plan.yaml was changed: .*rest must be a number"),
+])
+def test_a_tampered_plan_file_is_refused_with_the_reason(tmp_path, edit, message):
+    plan, out = _campaign_folder(tmp_path)
+    document = yaml.safe_load((out / "plan.yaml").read_text())
+    (out / "plan.yaml").write_text(yaml.safe_dump(edit(document)))
+    with pytest.raises(PlanError, match=message):
+        folder_state(out=out, plan=plan, resume=True)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda row: {**row, "status": "glorious"}, r"line 2: status 'glorious' is not one of flown"),
+    (lambda row: {**row, "kind": "teleport"}, "kind 'teleport' is not roll or open_loop"),
+    (lambda row: {**row, "index": "7"}, "trial roll00.r0 has index, kind or repeat other than the plan's"),
+    (lambda row: {**row, "index": "1" * 5000}, "column index holds 5000 characters; at most 4096"),
+    (lambda row: {**row, "command_id": "12x"}, "line 2: column command_id must be a whole number, got '12x'"),
+    (lambda row: {**row, "flown_roll_deg": "inf"}, "column flown_roll_deg must be finite or empty"),
+    (lambda row: {**row, "reason": "x" * 200_000}, r"line 2: not CSV \(field larger than field limit"),
+    (lambda row: {**row, "feasible": "maybe"}, "column feasible must be true, false or empty"),
+])
+def test_a_tampered_trials_csv_is_refused_with_the_line_and_column(tmp_path, edit, message):
+    import csv
+    import io
+
+    plan, out = _campaign_folder(tmp_path)
+    row = next(csv.DictReader(io.StringIO((out / "trials.csv").read_text())))
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=CSV_FIELDS)
+    writer.writeheader()
+    writer.writerow(edit(row))
+    (out / "trials.csv").write_text(text.getvalue())
+    with pytest.raises(PlanError, match=message) as error:
+        folder_state(out=out, plan=plan, resume=True)
+    assert len(str(error.value)) < 400  # never the cell itself when it is long
+
+
+def test_a_row_with_missing_cells_and_a_non_regular_trials_csv_are_refused(tmp_path):
+    plan, out = _campaign_folder(tmp_path)
+    lines = (out / "trials.csv").read_text().splitlines()
+    (out / "trials.csv").write_text(lines[0] + "\n" + ",".join(lines[1].split(",")[:5]) + "\n")
+    with pytest.raises(PlanError, match=f"line 2: 5 cells; a row has {len(CSV_FIELDS)}"):
+        folder_state(out=out, plan=plan, resume=True)
+    (out / "trials.csv").unlink()
+    (out / "trials.csv").mkdir()
+    with pytest.raises(PlanError, match="trials.csv is not a regular file"):
+        folder_state(out=out, plan=plan, resume=True)
+
+
+def test_overwrite_starts_a_campaign_in_a_folder_without_one_after_its_recordings(tmp_path):
+    plan = parse_plan(data=PLAN)
+    out = tmp_path / "data"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    (out / "run-001.mcap").write_bytes(b"an earlier recording")
+    with pytest.raises(PlanError, match=r"exists and is not empty; give a new folder \(or --overwrite"):
+        folder_state(out=out, plan=plan, resume=False)
+    state = folder_state(out=out, plan=plan, resume=False, overwrite=True)
+    assert state.records == [] and state.next_run == 2  # run-001.mcap is not written over
+    write_plan_file(path=out / "plan.yaml", plan=plan, runs=[{"run": 2, "recording": "run-002.mcap"}])
+    (out / "run-005.mcap").write_bytes(b"")
+    assert folder_state(out=out, plan=plan, resume=True).next_run == 6
+
+
+def test_a_plan_that_is_a_device_a_fifo_or_too_large_is_refused(tmp_path):
+    import os
+
+    os.mkfifo(tmp_path / "fifo.yaml")
+    for path, message in (("/dev/zero", "a device, not a regular file"),
+                          (tmp_path / "fifo.yaml", "a FIFO, not a regular file")):
+        with pytest.raises(PlanError, match=message):
+            load_plan(path=path)
+    big = tmp_path / "big.yaml"
+    big.write_text("roll_deg: [" + "1, " * 1_000_000 + "1]\n")
+    with pytest.raises(PlanError, match=r"bytes; the plan has at most 2097152 bytes"):
+        load_plan(path=big)
+
+
+def test_a_bad_value_in_a_huge_plan_is_named_not_echoed(tmp_path):
+    path = tmp_path / "plan.yaml"
+    path.write_text("roll_deg: [10]\nrepeats: [" + ", ".join(["1"] * 100_000) + "]\n")
+    with pytest.raises(PlanError, match=r"repeats must be a whole number, got a list of 100000 entries"):
+        load_plan(path=path)
+    path.write_text("roll_deg: [10]\n" + "".join(f"k{i}: 1\n" for i in range(1000)))
+    with pytest.raises(PlanError, match=r"unknown key\(s\) k0, k1, k10, k100, k101 and 995 more") as error:
+        load_plan(path=path)
+    assert len(str(error.value)) < 300

@@ -39,9 +39,11 @@ def test_a_command_by_hand_is_planned_and_flown(start_process):
     assert answer["sweep_left_deg"] > answer["sweep_right_deg"]
 
     invalid = rollflap("command", "--roll-deg", "nan", "--timeout", "20", "--json")
-    assert invalid.returncode == 0  # answered, as infeasible
-    answer = json.loads(invalid.stdout)
-    assert answer["answered"] and not answer["feasible"] and "finite" in answer["reason"]
+    assert invalid.returncode == 2 and "--roll-deg must be" in invalid.stderr  # refused at the human edge
+    infeasible = rollflap("command", "--roll-deg", "179", "--timeout", "20", "--json")
+    assert infeasible.returncode == 0  # answered, as infeasible: one stroke cannot roll the body 179 deg
+    answer = json.loads(infeasible.stdout)
+    assert answer["answered"] and not answer["feasible"] and answer["reason"]
 
 
 def test_without_a_planner_it_says_so():

@@ -205,6 +205,8 @@ def test_identify_fit_friction_writes_the_sims_friction(tmp_path, capsys):
 
     # Without --fit-friction the file is the model alone (a fit that assumed no friction says nothing of the rig's).
     status, out, err = _run(capsys, ["identify", str(path), "--json", "--write-params", str(params)])
+    assert status == 2 and "exists (give --overwrite to replace it)" in err  # the file of the fit above is kept
+    status, out, err = _run(capsys, ["identify", str(path), "--json", "--write-params", str(params), "--overwrite"])
     assert status == 0, err
     assert set(yaml.safe_load(params.read_text())["/**"]["ros__parameters"]) == {
         "c_star", "i_star", "u_star", "stroke_duration"}
@@ -257,4 +259,42 @@ def test_params_errors_and_table(capsys):
     status, out, err = _run(capsys, ["params", *PHYSICAL[:-2]])
     assert status == 0 and "stroke_duration" in out and "(default)" in out
     status, _, err = _run(capsys, ["params", "--air-density", "-1", "--mean-chord", "0.08"])
-    assert status == 2 and "air_density" in err
+    assert status == 2 and "--air-density" in err
+
+
+def test_a_roll_state_schema_without_roll_or_with_a_text_roll_is_refused_by_name(tmp_path, capsys):
+    """A file whose own RollState definition lacks ``roll`` (or makes it a string) decodes; its samples do not."""
+    from mcap_ros2.writer import Writer
+
+    for definition, sample, field in (("float64 roll_rate\nfloat64 wing_right\nfloat64 wing_left", {}, "roll"),
+                                      ("string roll\nfloat64 roll_rate\nfloat64 wing_right\nfloat64 wing_left",
+                                       {"roll": "ninety"}, "roll")):
+        path = tmp_path / "odd.mcap"
+        with open(path, "wb") as stream:
+            writer = Writer(stream)
+            schema = writer.register_msgdef("rollflap_ros/msg/RollState", (
+                f"std_msgs/Header header\n{definition}\n{SEPARATOR}\nMSG: std_msgs/Header\n{HEADER}\n"
+                f"{SEPARATOR}\nMSG: builtin_interfaces/Time\n{TIME}\n"))
+            for k in range(3):
+                writer.write_message("/roll_state", schema, {
+                    "header": {"stamp": {"sec": 1, "nanosec": k}, "frame_id": ""}, "roll_rate": 0.0,
+                    "wing_right": 0.0, "wing_left": 0.0, **sample}, log_time=k)
+            writer.finish()
+        status, out, err = _run(capsys, ["identify", str(path)])
+        assert status == 2 and f"messages have no number field '{field}'" in err and "Traceback" not in err
+        assert "ninety" not in err
+
+
+@pytest.mark.parametrize("target_exists", [False, True])
+def test_write_params_never_writes_through_a_link(tmp_path, capsys, truth, target_exists):
+    path = tmp_path / "run.mcap"
+    write_mcap(path, measured(truth, seed=2))
+    target = tmp_path / "elsewhere.yaml"
+    if target_exists:
+        target.write_text("precious")
+    link = tmp_path / "params.yaml"
+    link.symlink_to(target)
+    for extra in ([], ["--overwrite"]):
+        status, out, err = _run(capsys, ["identify", str(path), "--write-params", str(link), *extra])
+        assert status == 2 and "is a symbolic link; refusing to write through or replace it" in err
+    assert (target.read_text() == "precious") if target_exists else not target.exists()

@@ -14,15 +14,16 @@ PACKAGE = Path(__file__).resolve().parents[1] / "rollflap_ros"
 # Room -> the rooms of the package it may import (itself always). Top-level modules (node shells, CLI) are not a room.
 ALLOWED = {
     "model": set(),
+    "files": set(),
     "domain": {"model"},
     "sim": {"model", "domain"},
-    "hardware": {"model", "domain"},
+    "hardware": {"model", "domain", "files"},
     "emulators": {"model", "domain", "sim", "hardware"},
     "harness": {"model", "domain", "sim"},
     "control": {"model", "domain"},
 }
 # Rooms that run without ROS: no rclpy, no generated interfaces (rosidl), no launch.
-ROS_FREE = ("model", "domain", "sim", "hardware", "emulators", "control")
+ROS_FREE = ("model", "files", "domain", "sim", "hardware", "emulators", "control")
 ROS_MODULES = ("rclpy", "rosidl_runtime_py", "launch", "launch_ros", "rollflap_ros.msg", "rollflap_ros.srv")
 
 

@@ -507,3 +507,14 @@ def test_a_killed_recorder_leaves_what_it_flushed_readable(ros_context, start_pr
     with pytest.warns(UserWarning, match="not finished"):
         items = list(read_messages(out))
     assert [m.msg.data for m in items] == [f"before the kill {i}" for i in range(20)]
+
+
+@pytest.mark.parametrize("overwrite", [[], ["--overwrite"]])
+def test_record_never_writes_through_a_link_and_says_so_before_any_dds(tmp_path, capsys, overwrite):
+    from rollflap_ros.cli import main
+
+    target = tmp_path / "created-through-the-link.mcap"
+    (tmp_path / "dangling.mcap").symlink_to(target)
+    assert main(["record", "--out", str(tmp_path / "dangling.mcap"), "--duration", "1", *overwrite]) == 2
+    assert "is a symbolic link; refusing to write through or replace it" in capsys.readouterr().err
+    assert not target.exists()

@@ -26,16 +26,15 @@ YAML layout (see ``launch_scripts/calibration/*.yaml``)::
 from __future__ import annotations
 
 import math
-import os
 import re
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
-
 from rollflap_ros.domain.limits import MAX_STEP_TIME, JointLimits, SetpointLimiter
+from rollflap_ros.files.errors import FileRefused
+from rollflap_ros.files.reading import read_text
+from rollflap_ros.files.yaml_doc import load_yaml
 
 __all__ = [
     "BACKENDS",
@@ -295,9 +294,10 @@ def calibration_from_dict(raw: Any) -> Calibration:
 def load_calibration(path: str | Path) -> Calibration:
     """Load and validate a calibration YAML file.
 
-    Only a regular file of at most :data:`MAX_FILE_BYTES` is read. No message quotes the file: a YAML error names
-    the file, the line and the column; a validation error names the key (and shows a value only when it is a number
-    or a short word).
+    Only a regular file of at most :data:`MAX_FILE_BYTES` is read (:func:`rollflap_ros.files.reading.read_text`),
+    as strict YAML (:func:`rollflap_ros.files.yaml_doc.load_yaml`: no aliases, no key given twice). No message
+    quotes the file: a YAML error names the file, the line and the column; a validation error names the key (and
+    shows a value only when it is a number or a short word).
 
     Raises
     ------
@@ -305,35 +305,8 @@ def load_calibration(path: str | Path) -> Calibration:
         If the file cannot be read or parsed, or fails validation (message names the key).
     """
     try:
-        # O_NONBLOCK: opening a FIFO (or a device) that nobody writes would otherwise block the caller for ever.
-        with os.fdopen(os.open(path, os.O_RDONLY | os.O_NONBLOCK), "rb") as handle:
-            info = os.fstat(handle.fileno())
-            if not stat.S_ISREG(info.st_mode):
-                raise ValueError(f"calibration: cannot read {path}: not a regular file")
-            if info.st_size > MAX_FILE_BYTES:
-                raise ValueError(f"calibration: cannot read {path}: {info.st_size} bytes, a calibration has at "
-                                 f"most {MAX_FILE_BYTES}")
-            data = handle.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ValueError(f"calibration: cannot read {path}: {exc.strerror or type(exc).__name__}") from exc
-    if len(data) > MAX_FILE_BYTES:
-        raise ValueError(f"calibration: cannot read {path}: more than {MAX_FILE_BYTES} bytes")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ValueError(f"calibration: cannot read {path}: not UTF-8 text (byte {exc.start})") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ValueError(f"calibration: cannot read {path}: {_yaml_error(exc)}") from None
+        raw = load_yaml(text=read_text(path=path, max_bytes=MAX_FILE_BYTES, what="the calibration"),
+                        source=str(path))
+    except FileRefused as exc:
+        raise ValueError(f"calibration: {exc}") from None
     return calibration_from_dict(raw)
-
-
-def _yaml_error(exc: yaml.YAMLError) -> str:
-    """Where and what the YAML error is, without the text around it (pyyaml's message quotes the line)."""
-    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
-    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-    problem = getattr(exc, "problem", None) or ""
-    # Quoted parts of the problem are text from the file (a character, an alias, a tag): leave them out.
-    problem = re.sub(r"'[^']*'|\"[^\"]*\"", "...", problem)
-    return f"not valid YAML ({type(exc).__name__}{where}{': ' + problem if problem else ''})"

@@ -62,5 +62,26 @@ def test_map_json_npz_and_overlay(capsys, tmp_path):
 
 def test_bad_input_is_reported_with_status_2(capsys):
     assert main(["solve", "--c-star", "-1", "--sweep-right-deg", "1", "--sweep-left-deg", "2"]) == 2
-    assert "c_star" in capsys.readouterr().err
+    assert "--c-star must be within [0.001, 100]" in capsys.readouterr().err
     assert main(["map", "--resolution-deg", "20", "--c-star", "1", "2", "--u", "0", "1"]) == 2
+
+
+def test_outputs_need_overwrite_and_never_follow_a_link(capsys, tmp_path):
+    npz, png = tmp_path / "m.npz", tmp_path / "m.png"
+    args = ["map", "--resolution-deg", "40", "--json", "--npz", str(npz), "--out", str(png)]
+    assert main(args) == 0
+    capsys.readouterr()
+    before = npz.read_bytes()
+    assert main(args) == 2
+    assert "--out " + str(png) + " exists (give --overwrite to replace it)" in capsys.readouterr().err
+    assert npz.read_bytes() == before  # refused before the maps, nothing written
+    assert main([*args, "--overwrite"]) == 0
+    target = tmp_path / "outside.png"
+    (tmp_path / "link.png").symlink_to(target)
+    stroke = ["simulate", "--sweep-right-deg", "60", "--sweep-left-deg", "100", "--peak-right", "0.5",
+              "--peak-left", "0.5", "--plot", str(tmp_path / "link.png")]
+    for extra in ([], ["--overwrite"]):
+        capsys.readouterr()
+        assert main([*stroke, *extra]) == 2
+        assert "is a symbolic link; refusing to write through or replace it" in capsys.readouterr().err
+    assert not target.exists()
