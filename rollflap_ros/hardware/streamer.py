@@ -44,7 +44,7 @@ from __future__ import annotations
 
 import math
 import time
-from bisect import bisect_left
+from bisect import bisect_left, bisect_right
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Callable
@@ -67,6 +67,8 @@ _MIN_DT = 1e-4
 _HISTORY_MARGIN = 1.0
 # Most telemetry frames kept: a 10 s stroke and a 10 s return of a 1 kHz device, with room.
 _HISTORY_FRAMES = 50_000
+# Setpoints kept for the tracking error: 1 s at a 500 Hz stream, far more than any playout delay.
+_SENT_KEPT = 512
 
 
 @dataclass(frozen=True)
@@ -88,9 +90,11 @@ class TickReport:
         roll at the return's end minus that at the down-stroke's) and ``return_roll_rate`` [rad/s] at the return's
         end (the instants: see the module docstring). The setpoint counters count the stroke's own setpoints, from
         its first to its last (its return's).
-        ``max_wing_tracking_error`` [rad] is the largest |commanded - measured| wing angle over the telemetry that
-        arrived from the stroke's first setpoint to its result, each sample against the setpoint sent last before it
-        (so it includes the feedback path's delay); NaN where the device measures no position (Maestro).
+        ``max_wing_tracking_error`` [rad] is the largest |commanded - measured| wing angle over the measured telemetry
+        of the stroke (from its first setpoint to its result), each frame against the setpoint the device was playing
+        at the instant the frame describes (sent last before that instant less the backend's playout delay), so a
+        device that plays every setpoint on time reads about its servos' own lag; NaN where the device measures no
+        position (Maestro).
     telemetry
         The device's latest telemetry after this tick's poll, or None if none arrived since the handshake.
     frames
@@ -199,9 +203,10 @@ class SetpointStreamer:
         self._cut: list[StrokeOutcome] = []  # interrupted between ticks, released by the next tick
         self._periods = PeriodStats()  # every tick period since the last take_stats
         self._latencies: list[float] = []
-        self._last_sent: tuple[float, float] | None = None
-        self._books_at_send: list[_Book] = []
-        self._last_telemetry: Telemetry | None = None
+        # The setpoints sent, newest last: (host time the device plays it [s]: its sample time plus the backend's
+        # playout delay, right, left [rad], the strokes under way then); each measured frame is compared with the one
+        # the device was playing at the instant the frame describes.
+        self._sent: deque[tuple[float, float, float, tuple[_Book, ...]]] = deque(maxlen=_SENT_KEPT)
         self._history: deque[Telemetry] = deque(maxlen=_HISTORY_FRAMES)  # what the open strokes are read from
         # What the limiter counted for streamed pairs (rejected, clamped, rate-limited): left out of every stroke's.
         self._stream_counts = [0, 0, 0]
@@ -363,7 +368,7 @@ class SetpointStreamer:
         backend.poll()
         frames = backend.take_telemetry()
         self._remember(frames, now=now)
-        self._track_error()
+        self._track_error(frames)
         self._check_continuity()
         sent, events = None, ()
         if self.can_move and (self._active or self._parking):
@@ -410,8 +415,8 @@ class SetpointStreamer:
                 self._returning(event.ticket)
             else:  # "finished" without a return, or "returned"
                 self._finish(event.ticket, now=now)
-        self._last_sent = (sent.right, sent.left)
-        self._books_at_send = ([self._flying] if self._flying is not None else []) + list(self._pending)
+        under_way = ([self._flying] if self._flying is not None else []) + list(self._pending)
+        self._sent.append((now + backend.playout_delay, sent.right, sent.left, tuple(under_way)))
         if self._parking and backend.at_safe_pose():
             self._parking = False
         return sent, tuple(events)
@@ -434,18 +439,21 @@ class SetpointStreamer:
         speeds += [joint.max_speed for joint in self.backend.limiter.joints if joint.max_speed is not None]
         return min(speeds)
 
-    def _track_error(self) -> None:
-        """Fresh measured telemetry against the setpoint sent last before it, for the strokes under way then."""
-        telemetry = self.backend.read_telemetry()
-        if telemetry is None or telemetry is self._last_telemetry:
-            return
-        self._last_telemetry = telemetry
-        if not telemetry.measured or self._last_sent is None:
-            return
-        error = max(abs(telemetry.right - self._last_sent[0]), abs(telemetry.left - self._last_sent[1]))
-        for book in self._books_at_send:
-            if not book.closed:
-                book.max_error = error if math.isnan(book.max_error) else max(book.max_error, error)
+    def _track_error(self, frames: tuple[Telemetry, ...]) -> None:
+        """Each measured frame against the setpoint the device was playing at the instant the frame describes: the
+        last one sent whose sample time plus the backend's playout delay is not after the frame's, charged to the
+        strokes under way when that setpoint was sent."""
+        for telemetry in frames:
+            if not telemetry.measured:
+                continue
+            k = bisect_right(self._sent, telemetry.sampled, key=lambda entry: entry[0]) - 1
+            if k < 0:
+                continue  # before every setpoint still kept: nothing to compare with
+            _, right, left, books = self._sent[k]
+            error = max(abs(telemetry.right - right), abs(telemetry.left - left))
+            for book in books:
+                if not book.closed:
+                    book.max_error = error if math.isnan(book.max_error) else max(book.max_error, error)
 
     def _check_continuity(self) -> None:
         """Interrupt the strokes under way if the link went down or the device started a new session."""

@@ -343,6 +343,53 @@ def fly_until(streamer, clock, k_from: int, k_to: int, **kwargs):
     return reports, [r for report in reports.values() for r in report.results]
 
 
+class LateServosBackend(LoopBackend):
+    """A device that plays every setpoint exactly ``playout_delay`` after its sample time (as the rig link v2 does)
+    and whose servos then stand ``lag`` [s] behind: its telemetry reports the setpoint due ``lag`` before now."""
+
+    playout_delay = 2 * TICK
+
+    def __init__(self, *, lag: float = 0.0, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self.lag = lag
+        self.played: list[tuple[float, float, float]] = []  # (sample time [s], right, left [rad]) as sent
+
+    def _setpoint_bytes(self, right: int, left: int, *, sample_time: float) -> bytes:
+        self.played.append((sample_time, right / 1e6, left / 1e6))  # scale 1e6 device units per rad, neutral 0
+        return super()._setpoint_bytes(right, left, sample_time=sample_time)
+
+    def _handle_rx(self, data: bytes) -> None:
+        self.frames_received += 1
+        now = self._clock()
+        due = [p for p in self.played if p[0] + self.playout_delay + self.lag <= now + 1e-12]
+        right, left = (due[-1][1], due[-1][2]) if due else self.start
+        self._receive_telemetry(Telemetry(stamp=now, right=right, left=left, measured=True, roll=0.0,
+                                          roll_rate=0.0))
+
+
+@pytest.mark.parametrize("lag_ticks", [0, 1])
+def test_the_tracking_error_compares_with_the_setpoint_the_device_is_playing_not_the_one_just_sent(lag_ticks):
+    """A device that plays each setpoint a playout delay late reads no tracking error when its servos are exact; a
+    servo one tick behind reads the stroke's largest change over one tick, as a lagging servo should."""
+    clock = Clock()
+    backend = LateServosBackend(calibration=calibration(), lag=lag_ticks * TICK, clock=clock,
+                                keepalive_period=1000.0)
+    backend.open(port="loop://", baud=115200, allow_loopback=True)
+    streamer = SetpointStreamer(backend=backend, player=StrokePlayer(watchdog_timeout=0.25, settle_time=2 * TICK,
+                                                                     preposition_speed=1.0),
+                                period=TICK, result_delay=2 * TICK, clock=clock)
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=3), now=0.0)
+    _, results = fly_until(streamer, clock, 0, 20)
+    (outcome,) = results
+    sent = np.array([(r, l) for t, r, l in backend.played])
+    largest_step = float(np.max(np.abs(np.diff(sent, axis=0))))
+    assert largest_step > 0.05  # the stroke moves the wings: comparing with the last sent would read this much
+    expected = 0.0 if lag_ticks == 0 else largest_step
+    # Within one device unit (1e-6 rad): the device plays the setpoint rounded to its units, the host keeps it in rad.
+    assert outcome.max_wing_tracking_error == pytest.approx(expected, abs=1e-6)
+
+
 def test_the_tracking_error_is_measured_minus_commanded_and_nan_without_measured_positions():
     # The "servos" stand 1/32 rad past (right) and short of (left) every setpoint.
     streamer, backend, clock = make(bias=1 / 32)
