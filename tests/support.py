@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from typing import Any
 
 from rollflap_ros.harness.node_process import NodeProcess, installed_executable  # noqa: F401 - re-exported
 
@@ -22,6 +23,48 @@ def spin_until(node, predicate, *, timeout: float, executor=None) -> bool:
         else:
             rclpy.spin_once(node, timeout_sec=0.02)
     return predicate()
+
+
+def wait_for_match(spinner: Any, *publishers: Any, timeout: float, count: int = 1,
+                   subscriber: str | None = None) -> bool:
+    """Spin until each of ``publishers`` has matched its topic's subscriptions; return whether they did in time.
+
+    A reliable volatile message published before its publisher matched a subscription is never delivered to that
+    subscription, and discovery takes a while on a busy machine: a test publishes to a node only once this is true
+    (no sleep makes it so). Matched means: at least ``count`` subscriptions, and at least as many as the ROS graph
+    shows on the topic (so one that was discovered but not matched yet is waited for), among them one of the node
+    ``subscriber`` if given.
+
+    Parameters
+    ----------
+    spinner
+        What to spin: an rclpy ``Node`` (spun by its executor if it was added to one), or an object with ``node``
+        and ``executor`` attributes (:class:`hil.driver_client.DriverClient`, :class:`faults.support_faults.Peer`,
+        :class:`hil.support_hil.Wait`, a :func:`planner_client`). Its node's graph is asked about every topic.
+    *publishers
+        rclpy ``Publisher`` objects of nodes in the spinner's context.
+    timeout
+        Longest wait for all of them, s.
+    count
+        Fewest subscriptions each must match (a test's own subscription on the topic counts too).
+    subscriber
+        Fully qualified name of a node (e.g. ``"/driver"``) whose subscription must be on each topic.
+
+    Returns
+    -------
+    bool
+        Whether every publisher matched within ``timeout``.
+    """
+    node = getattr(spinner, "node", spinner)
+    executor = getattr(spinner, "executor", None)
+
+    def matched(publisher) -> bool:
+        infos = node.get_subscriptions_info_by_topic(publisher.topic_name)
+        names = {f"{info.node_namespace.rstrip('/')}/{info.node_name}" for info in infos}
+        return (publisher.get_subscription_count() >= max(count, len(infos))
+                and (subscriber is None or subscriber in names))
+
+    return spin_until(node, lambda: all(matched(p) for p in publishers), timeout=timeout, executor=executor)
 
 
 class Collector:
@@ -55,7 +98,7 @@ def planner_client(ros_context, planner, *, namespace: str = ""):
     commands = node.create_publisher(RollCommand, f"{namespace}/roll_command", qos)
     plan = node.create_client(PlanRoll, f"{namespace}/plan_roll")
     assert plan.wait_for_service(timeout_sec=20.0), planner.output()
-    assert spin_until(node, lambda: commands.get_subscription_count() > 0, timeout=10.0, executor=executor)
+    assert wait_for_match(node, commands, timeout=10.0), planner.output()
 
     class Client:
         pass

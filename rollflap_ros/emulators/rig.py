@@ -145,7 +145,11 @@ class RigEmulator(PtyDevice):
     Attributes
     ----------
     setpoint_log
-        ``(perf_counter time, seq, Setpoint)`` of every SETPOINT applied.
+        ``(perf_counter time, seq, Setpoint)`` of every SETPOINT applied (kept across power-ups).
+    session_starts
+        Index into ``setpoint_log`` at each power-up (the first is 0): the setpoints from ``session_starts[k]`` on
+        came after the k-th. Marked by the power-up itself, under the device's lock, so that no setpoint of the new
+        session can be logged before it (a driver re-arms a restarted rig within a millisecond or so).
     playout_log
         ``(device arrival time, device due time)`` of every SETPOINT applied, s (how early each came).
     seq_gaps
@@ -173,6 +177,7 @@ class RigEmulator(PtyDevice):
         self.servo_delay = servo_delay
         self.clock_window = clock_window
         self.setpoint_log: list[tuple[float, int, riglink.Setpoint]] = []
+        self.session_starts: list[int] = []
         self.playout_log: list[tuple[float, float]] = []
         self.seq_gaps = 0
         self.overruns = 0
@@ -180,6 +185,7 @@ class RigEmulator(PtyDevice):
         self.on_power_up()
 
     def on_power_up(self) -> None:
+        self.session_starts.append(len(self.setpoint_log))
         self.reader = FrameReader()
         self.sim = RigSimulator(params=self.params, stroke_duration=self.stroke_duration)
         self.servos = tuple(StreamServo(max_interval=self.servo_max_interval, max_speed=self.servo_max_speed)

@@ -48,6 +48,27 @@ def _build(kind: str, port: str, options: dict):
     raise ValueError(kind)
 
 
+def received_angles(kind: str, entry) -> tuple[float, float]:
+    """(right, left) [rad] of one :meth:`DeviceProcess.received` entry (NaN for a channel the entry does not set)."""
+    if kind == "rig":
+        return entry[2], entry[3]
+    targets = entry[1]
+    return tuple(joint.from_device(targets[joint.channel]) if targets.get(joint.channel) else float("nan")
+                 for joint in CAL[kind].joints)
+
+
+def _wait_beyond(kind: str, emu, *, since: int, beyond: float, timeout: float) -> bool:
+    """Whether a setpoint from index ``since`` of the device's log on put the right wing past ``beyond`` [rad] within
+    ``timeout`` [s], looked at every millisecond in the device's own process."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with emu._lock:
+            if any(received_angles(kind, e)[0] > beyond for e in _received(kind, emu)[since:]):
+                return True
+        time.sleep(0.001)
+    return False
+
+
 def _received(kind: str, emu) -> list:
     """Every setpoint the device took, in a picklable form (see :meth:`DeviceProcess.received`)."""
     if kind == "rig":
@@ -97,6 +118,11 @@ def _serve(conn, kind: str, port: str, options: dict) -> None:
             # A fault answers with the length of the device's log at the fault, taken under the device's lock: the
             # setpoints logged from that index on came after it (a driver that re-arms within a millisecond may
             # already stream by the time another command could ask).
+            # With args (since, beyond [rad], timeout [s]) a fault waits, in this process, until the device took a
+            # setpoint past ``beyond`` (an answer of None: it never did): mid-stroke, however loaded the test is.
+            elif command in ("unplug", "restart") and args is not None \
+                    and not _wait_beyond(kind, emu, since=args[0], beyond=args[1], timeout=args[2]):
+                conn.send(None)
             elif command == "unplug":
                 emu.unplug()
                 with emu._lock:  # nothing can arrive on a pulled cable
@@ -306,7 +332,9 @@ class Peer:
         return ok
 
     def close(self) -> None:
-        self.executor.remove_node(self.node)
+        """Shut the executor down, then destroy the node (the order rclpy supports: see
+        :meth:`hil.driver_client.DriverClient.close`)."""
+        self.executor.shutdown(timeout_sec=5.0)
         self.node.destroy_node()
 
 

@@ -13,15 +13,16 @@ import struct
 import pytest
 
 from faults.support_faults import (CAL, audit_rig, audit_targets, diag_values, driver_answers, good_profile,
-                                   reliable, results_for, stream_while)
+                                   received_angles, reliable, results_for, stream_while)
 from rollflap_ros.hardware import dynamixel, riglink
 from rollflap_ros.hardware.crc import crc16
 from rollflap_ros.msg import StrokeResult
-from support import Collector
+from support import Collector, wait_for_match
 
 pytestmark = pytest.mark.ros
 # A slow stroke, well inside every calibration's speed limit (peak 2 * sweep / t_f = 1.8 rad/s): 1 s to cut it in.
 LONG_STROKE = dict(duration=1.0, sweeps=(0.9, 0.7), peaks=(0.5, 0.5))
+MID_STROKE = 0.3  # rad: the right wing past this is in mid-stroke
 
 
 def active_driver(device_kind, device, driver, **params):
@@ -32,18 +33,14 @@ def active_driver(device_kind, device, driver, **params):
     results = Collector()
     client.node.create_subscription(StrokeResult, "/stroke_result", results, reliable(keep_all=True))
     profiles = client.node.create_publisher(type(good_profile(0)), "/downstroke_profile", reliable())
-    assert client.wait(lambda: profiles.get_subscription_count() > 0 and len(client.diagnostics) > 0, 20.0), \
+    assert wait_for_match(client, profiles, count=2, subscriber="/driver", timeout=20.0), \
         client.process.output()[-3000:]
+    assert client.wait(lambda: len(client.diagnostics) > 0, 20.0), client.process.output()[-3000:]
     return dev, client, results, profiles
 
 
 def angles(dev, received_entry) -> tuple[float, float]:
-    cal = CAL[dev.kind]
-    if dev.kind == "rig":
-        return received_entry[2], received_entry[3]
-    targets = received_entry[1]
-    return tuple(joint.from_device(targets[joint.channel]) if targets.get(joint.channel) else float("nan")
-                 for joint in cal.joints)
+    return received_angles(dev.kind, received_entry)
 
 
 def at_rest(client, dev) -> int:
@@ -53,13 +50,16 @@ def at_rest(client, dev) -> int:
     return len(dev.received())
 
 
-def fly_long(client, dev, profiles, command_id: int) -> None:
-    """Fly LONG_STROKE from rest and wait until it is in mid-stroke: the device received a setpoint beyond 0.3 rad
-    on the right wing since the wings were at rest."""
+def fly_long(client, dev, profiles, command_id: int, *, wait: bool = True, **stroke) -> int:
+    """Fly LONG_STROKE (or ``stroke``'s changes to it) from rest; with ``wait``, wait until it is in mid-stroke: the
+    device received a setpoint beyond MID_STROKE on the right wing since the wings were at rest. Returns the device
+    log's length at rest."""
     start = at_rest(client, dev)
-    profiles.publish(good_profile(command_id, **LONG_STROKE))
-    assert client.wait(lambda: any(angles(dev, e)[0] > 0.3 for e in dev.received()[start:][-5:]), 10.0), \
-        (dev.received()[-3:], client.process.output()[-3000:])
+    profiles.publish(good_profile(command_id, **{**LONG_STROKE, **stroke}))
+    if wait:
+        assert client.wait(lambda: any(angles(dev, e)[0] > MID_STROKE for e in dev.received()[start:][-5:]), 10.0), \
+            (dev.received()[-3:], client.process.output()[-3000:])
+    return start
 
 
 def cut_and_check(client, dev, results, profiles, figures, *, cut, restore, command_id: int):
@@ -68,8 +68,11 @@ def cut_and_check(client, dev, results, profiles, figures, *, cut, restore, comm
     Returns the index into the device's log where its new session starts, and what went wrong (every check is made,
     so that one report shows all of it)."""
     problems = []
-    fly_long(client, dev, profiles, command_id)
-    mark = cut()  # the device log's length at the fault: every setpoint from this index on came after it
+    start = fly_long(client, dev, profiles, command_id, wait=False)
+    # The device faults itself once the stroke is past MID_STROKE: when the test polled the wings and then asked, a
+    # loaded run's unplug came after the 1 s stroke had ended (reported "flown", rightly).
+    mark = cut(start)  # the device log's length at the fault: every setpoint from this index on came after it
+    assert mark is not None, ("the stroke never got past mid-stroke", dev.received()[-3:])
     figures.add("faults_injected")
     client.wait(lambda: False, 0.5)
     restore()
@@ -108,7 +111,8 @@ def audit(dev, *, marks: list[int], figures):
 def test_unplug_and_replug_mid_stroke_interrupts_the_stroke_keeps_every_setpoint_in_limits_and_resumes(
         kind, device, driver, figures):
     dev, client, results, profiles = active_driver(kind, device, driver)
-    mark, problems = cut_and_check(client, dev, results, profiles, figures, cut=lambda: dev.call("unplug"),
+    mark, problems = cut_and_check(client, dev, results, profiles, figures,
+                                   cut=lambda start: dev.call("unplug", (start, MID_STROKE, 10.0)),
                                    restore=lambda: dev.call("replug"), command_id=100)
     if not client.wait(lambda: int(client.diag()[2].get("reconnects", 0)) >= 1, 3.0):
         problems.append(("no reconnect in /diagnostics", client.diag()))
@@ -122,7 +126,8 @@ def test_rig_restarting_in_place_mid_stroke_interrupts_the_stroke_and_streaming_
     """The rig's controller resets with the port staying put (a UART-attached board's reset or brown-out): it comes
     back unarmed and answers setpoints with ERROR NOT_ARMED until a new HELLO."""
     dev, client, results, profiles = active_driver("rig", device, driver)
-    mark, problems = cut_and_check(client, dev, results, profiles, figures, cut=lambda: dev.call("restart"),
+    mark, problems = cut_and_check(client, dev, results, profiles, figures,
+                                   cut=lambda start: dev.call("restart", (start, MID_STROKE, 10.0)),
                                    restore=lambda: None, command_id=200)
     result = audit(dev, marks=[mark], figures=figures)
     assert client.process.proc.poll() is None, client.process.output()[-3000:]
@@ -133,7 +138,9 @@ def test_rig_restarting_in_place_mid_stroke_interrupts_the_stroke_and_streaming_
 def test_a_stroke_cut_by_estop_or_deactivate_is_reported_interrupted(device, driver, figures):
     dev, client, results, profiles = active_driver("rig", device, driver)
     for command_id, cut in ((300, "estop"), (310, "deactivate")):
-        fly_long(client, dev, profiles, command_id)
+        # A cut the host sends after it saw the wings mid-stroke: a 4 s stroke leaves it about 2.4 s to arrive (a
+        # loaded test process may take a while), where the 1 s stroke left 0.6 s.
+        fly_long(client, dev, profiles, command_id, duration=4.0)
         if cut == "estop":
             assert client.estop().success
         else:

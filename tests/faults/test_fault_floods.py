@@ -14,6 +14,7 @@ import pytest
 from faults.support_faults import by_id, good_profile, reliable, wait_settled
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, StrokeResult
 from rollflap_ros.srv import PlanRoll
+from support import wait_for_match
 
 pytestmark = pytest.mark.ros
 PUBLISHERS = 3
@@ -29,8 +30,8 @@ def test_three_publishers_flooding_the_planner_get_exactly_one_answer_per_comman
                   for s in senders]
     assert client.call(PlanRoll, "/plan_roll", PlanRoll.Request(command=RollCommand(id=1, roll_angle=0.1))), \
         process.output()
-    assert client.wait(lambda: all(p.get_subscription_count() > 0 for p in publishers)
-                       and profiles_matched(client), 20.0), process.output()
+    assert wait_for_match(client, *publishers, subscriber="/planner", timeout=20.0), process.output()
+    assert client.wait(lambda: profiles_matched(client), 20.0), process.output()
 
     expected = set()
     started = time.monotonic()
@@ -76,8 +77,8 @@ def test_three_publishers_flooding_the_sim_get_exactly_one_stroke_result_per_pro
     senders = [peer(f"sim_flood_sender_{k}") for k in range(PUBLISHERS)]
     publishers = [s.node.create_publisher(DownstrokeProfile, "/downstroke_profile",
                                           reliable(per_publisher, keep_all=True)) for s in senders]
-    assert client.wait(lambda: all(p.get_subscription_count() > 0 for p in publishers)
-                       and client.endpoints("/stroke_result", publishers=True), 20.0), process.output()
+    assert wait_for_match(client, *publishers, subscriber="/sim", timeout=20.0), process.output()
+    assert client.wait(lambda: client.endpoints("/stroke_result", publishers=True), 20.0), process.output()
 
     expected = set()
     started = time.monotonic()

@@ -24,7 +24,7 @@ from faults.support_faults import (CAL, HOSTILE_FLOATS, STATUSES, WING_JOINTS, a
                                    joint_state, reliable, wait_settled)
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, StrokeResult
 from rollflap_ros.srv import PlanRoll
-from support import Collector
+from support import Collector, wait_for_match
 
 pytestmark = pytest.mark.ros
 HUGE = "x" * 1_000_000
@@ -75,7 +75,7 @@ def planner_answers_normally(peer, profiles, process, command_id: int) -> None:
     service)."""
     assert process.proc.poll() is None, process.output()[-3000:]
     commands = peer.node.create_publisher(RollCommand, "/roll_command", reliable(10))
-    assert peer.wait(lambda: commands.get_subscription_count() > 0, 10.0)
+    assert wait_for_match(peer, commands, timeout=10.0)
     commands.publish(RollCommand(id=command_id, roll_angle=0.2))
     assert peer.wait(lambda: any(m.command_id == command_id for m in profiles.messages), 30.0), \
         process.output()[-3000:]
@@ -95,7 +95,7 @@ def test_planner_survives_every_malformed_roll_command_and_answers_each_exactly_
     commands = client.node.create_publisher(RollCommand, "/roll_command", reliable(len(cases) + 10, keep_all=True))
     assert client.call(PlanRoll, "/plan_roll", PlanRoll.Request(command=RollCommand(id=999, roll_angle=0.1))), \
         process.output()
-    assert client.wait(lambda: commands.get_subscription_count() > 0, 10.0)
+    assert wait_for_match(client, commands, timeout=10.0)
     for command, _ in cases:
         commands.publish(command)
     expected = {c.id for c, _ in cases}
@@ -344,8 +344,8 @@ def test_sim_survives_every_malformed_profile_and_wing_command_and_answers_every
     joints = client.collect(JointState, "/joint_states", qos_profile_sensor_data)
     profiles_pub = client.node.create_publisher(DownstrokeProfile, "/downstroke_profile", reliable(500, keep_all=True))
     wings_pub = client.node.create_publisher(JointState, "/wing_commands", reliable(10))
-    assert client.wait(lambda: len(joints) > 0 and profiles_pub.get_subscription_count() > 0
-                       and wings_pub.get_subscription_count() > 0, 20.0), process.output()
+    assert wait_for_match(client, profiles_pub, wings_pub, subscriber="/sim", timeout=20.0), process.output()
+    assert client.wait(lambda: len(joints) > 0, 20.0), process.output()
 
     return_cases = hostile_return_profiles(25_000, duration=0.02, sweeps=(1.2, 1.7))
     profiles = (hostile_profiles(20_000, duration=0.02) + [m for m, _ in return_cases]
@@ -398,7 +398,8 @@ def test_sim_reset_in_mid_stroke_leaves_no_stroke_without_a_result(sim, peer, fi
     results = client.collect(StrokeResult, "/stroke_result", reliable(keep_all=True))
     joints = client.collect(JointState, "/joint_states", qos_profile_sensor_data)
     profiles_pub = client.node.create_publisher(DownstrokeProfile, "/downstroke_profile", reliable())
-    assert client.wait(lambda: len(joints) > 0 and profiles_pub.get_subscription_count() > 0, 20.0), process.output()
+    assert wait_for_match(client, profiles_pub, subscriber="/sim", timeout=20.0), process.output()
+    assert client.wait(lambda: len(joints) > 0, 20.0), process.output()
     ids = (60, 61, 62)
     for command_id in ids:
         profiles_pub.publish(good_profile(command_id, duration=2.0, sweeps=(1.0, 1.0)))
@@ -429,8 +430,8 @@ def test_driver_survives_every_malformed_profile_wing_command_and_lifecycle_requ
     profiles_pub = client.node.create_publisher(DownstrokeProfile, "/downstroke_profile", reliable(500, keep_all=True))
     results = Collector()
     client.node.create_subscription(StrokeResult, "/stroke_result", results, reliable(keep_all=True))
-    assert client.wait(lambda: profiles_pub.get_subscription_count() > 0 and len(client.joints) > 0, 20.0), \
-        client.process.output()
+    assert wait_for_match(client, profiles_pub, count=2, subscriber="/driver", timeout=20.0), client.process.output()
+    assert client.wait(lambda: len(client.joints) > 0, 20.0), client.process.output()
 
     return_cases = hostile_return_profiles(35_000, duration=0.02, sweeps=(0.3, 0.45))
     profiles = (hostile_profiles(30_000, duration=0.02, sweeps=(0.3, 0.45)) + [m for m, _ in return_cases]

@@ -22,6 +22,7 @@ from rclpy.parameter import Parameter as RclpyParameter
 from faults.support_faults import CAL_DIR, CONTROLLER_NAMESPACE, by_id, good_profile, reliable, wait_started
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, StrokeResult
 from rollflap_ros.srv import PlanRoll
+from support import wait_for_match
 
 pytestmark = pytest.mark.ros
 HUGE = "x" * 1_000_000
@@ -228,7 +229,7 @@ def test_sim_refuses_every_hostile_parameter_and_start_up_only_changes(sim, peer
     conclude(abuse, figures=figures, process=process, before=before)
     results = client.collect(StrokeResult, "/stroke_result", reliable())
     profiles = client.node.create_publisher(DownstrokeProfile, "/downstroke_profile", reliable())
-    assert client.wait(lambda: profiles.get_subscription_count() > 0, 10.0)
+    assert wait_for_match(client, profiles, timeout=10.0)
     profiles.publish(good_profile(7))
     assert client.wait(lambda: any(r.command_id == 7 for r in results.messages), 15.0), process.output()[-3000:]
     assert by_id(results.messages, "command_id")[7][0].status == "flown"

@@ -14,6 +14,7 @@ from faults.support_faults import (CAL, audit_rig, audit_targets, device_wings, 
                                    results_for, stream_while, wings_at)
 from rollflap_ros.hardware.riglink import Status
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, StrokeResult
+from support import wait_for_match
 
 pytestmark = pytest.mark.ros
 
@@ -33,12 +34,11 @@ def test_kill9_of_planner_and_sim_the_survivor_keeps_working_and_the_restarted_o
     commands = client.node.create_publisher(RollCommand, "/roll_command", reliable())
     direct = client.node.create_publisher(DownstrokeProfile, "/downstroke_profile", reliable())
 
-    def matched() -> bool:
-        return (commands.get_subscription_count() > 0 and direct.get_subscription_count() > 0
-                and bool(client.endpoints("/downstroke_profile", publishers=True))
-                and bool(client.endpoints("/stroke_result", publishers=True)))
-
-    assert client.wait(matched, 60.0), (plan.output(), fly.output())
+    assert wait_for_match(client, commands, subscriber="/planner", timeout=60.0), (plan.output(), fly.output())
+    assert wait_for_match(client, direct, count=2, subscriber="/sim", timeout=60.0), (plan.output(), fly.output())
+    assert client.wait(lambda: bool(client.endpoints("/downstroke_profile", publishers=True))
+                       and bool(client.endpoints("/stroke_result", publishers=True)), 60.0), \
+        (plan.output(), fly.output())
     client.sleep(0.5)
 
     def after_restart(first_id: int, send) -> int:

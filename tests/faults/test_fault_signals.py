@@ -18,7 +18,7 @@ from sensor_msgs.msg import JointState
 
 from faults.support_faults import BAUD, CAL, CAL_DIR, audit_rig, rig_wings_at
 from hil.driver_client import driver_args
-from support import installed_executable
+from support import installed_executable, wait_for_match
 
 pytestmark = pytest.mark.ros
 WAYS = {"sigint": [signal.SIGINT], "sigint_twice": [signal.SIGINT, signal.SIGINT], "sigterm": [signal.SIGTERM]}
@@ -60,6 +60,9 @@ def test_each_node_exits_cleanly_on_sigint_sigint_twice_and_sigterm_and_the_driv
             response = client.call(ChangeState, f"/driver_{way}/change_state",
                                    ChangeState.Request(transition=Transition(id=transition)), timeout=60.0)
             assert response is not None and response.success, (way, started[(way, "driver")].output()[-3000:])
+    for way in WAYS:
+        assert wait_for_match(client, wings, count=len(WAYS), subscriber=f"/driver_{way}", timeout=60.0), \
+            {k: p.output()[-500:] for k, p in started.items()}
     held = (0.6, 0.4)
 
     def stream(seconds: float, until=lambda: False, every: int = 1) -> bool:

@@ -13,7 +13,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, RollState, StrokeResult
-from support import Collector, installed_executable, spin_until
+from support import Collector, installed_executable, spin_until, wait_for_match
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 DRIVER_DIAGNOSTICS = "rollflap_ros: driver"  # the DiagnosticStatus name of the driver's /diagnostics
@@ -29,6 +29,14 @@ def driver_args(**params) -> list[str]:
 
 
 class DriverClient:
+    """A test node for the ``/driver`` process ``process``: collectors of its topics, publishers to it, its services.
+
+    Once constructed, the driver's services answer and this client's ``/wing_commands`` and ``/downstroke_profile``
+    publishers have matched the driver's subscriptions: what is published to the driver from then on reaches it
+    (``/roll_command`` goes to a planner: a test that starts one waits for it with :func:`support.wait_for_match`).
+    :meth:`close` when done.
+    """
+
     def __init__(self, context, process, name="driver_test_client"):
         self.process = process
         self.node = rclpy.create_node(name, context=context)
@@ -51,6 +59,13 @@ class DriverClient:
         self._set_parameters = self.node.create_client(SetParameters, "/driver/set_parameters")
         assert self._change.wait_for_service(timeout_sec=20.0), process.output()
         assert self._get.wait_for_service(timeout_sec=10.0), process.output()
+        # The driver subscribes from its start, but its services answering says nothing of those subscriptions: on a
+        # busy machine a setpoint streamed right after activate went out before they had matched, and was lost.
+        # The driver's side has matched them once it answers a call of this client's: discovery announces a
+        # participant's writers in order, these before the service clients. The profiles publisher also matches
+        # this client's own /downstroke_profile subscription.
+        assert wait_for_match(self, self.wing_commands, subscriber="/driver", timeout=20.0), process.output()
+        assert wait_for_match(self, self.profiles, count=2, subscriber="/driver", timeout=20.0), process.output()
 
     def wait(self, predicate, timeout: float) -> bool:
         return spin_until(self.node, predicate, timeout=timeout, executor=self.executor)
@@ -111,4 +126,12 @@ class DriverClient:
         return level, status.message, {kv.key: kv.value for kv in status.values}
 
     def close(self) -> None:
+        """Shut the executor down, then destroy the node: the order rclpy supports.
+
+        An executor never shut down keeps its guard conditions and the generator of its last wait (with the
+        entities of that wait entered) until the garbage collector frees them, at an arbitrary later instant: after
+        this context's shutdown, or inside another test's rclpy call. :meth:`Executor.shutdown` releases them and
+        its nodes now. No thread spins this executor (the test thread does, through :meth:`wait`): none to join.
+        """
+        self.executor.shutdown(timeout_sec=5.0)
         self.node.destroy_node()

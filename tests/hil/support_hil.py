@@ -49,14 +49,30 @@ def _serve(conn, port: str, c_star: float, stroke_duration: float, i_star: float
                     conn.send(dict(roll=s.roll, roll_rate=s.roll_rate, wings=tuple(rig.wings), steps=rig.steps,
                                    overruns=rig.overruns, status=int(rig.status), setpoints=len(rig.setpoint_log),
                                    late=sum(servo.late for servo in rig.servos)))
-            elif command == "replug":
+            elif command == "replug":  # args: None, or (wing angle [rad], timeout [s]) to wait for first
+                if args is not None and not _wait_for_wings(rig, beyond=args[0], timeout=args[1]):
+                    conn.send(None)
+                    continue
                 rig.replug()  # a device restart: the pty goes away and comes back, the rig powers up again
-                conn.send(True)
+                with rig._lock:  # where the rig marked its power-up: the setpoints from there on came after it
+                    conn.send(rig.session_starts[-1])
             elif command == "stop":
                 conn.send(True)
                 return
     finally:
         rig.stop()
+
+
+def _wait_for_wings(rig: RigEmulator, *, beyond: float, timeout: float) -> bool:
+    """Whether the rig's right or left wing got past ``beyond`` [rad] within ``timeout`` [s] (looked at every
+    millisecond, the device's own step)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with rig._lock:
+            if max(rig.wings) > beyond:
+                return True
+        time.sleep(0.001)
+    return False
 
 
 def _add_encoder_noise(rig: RigEmulator, *, stddev: float, seed: int) -> None:
@@ -109,9 +125,17 @@ class RigProcess(ChildDevice):
     def state(self) -> dict:
         return self._call("state")
 
-    def replug(self) -> None:
-        """Restart the device: unplug, power up, plug in again (the port's link stays where it was)."""
-        self._call("replug")
+    def replug(self, *, when_beyond: float | None = None, timeout: float = 20.0) -> int | None:
+        """Restart the device: unplug, power up, plug in again (the port's link stays where it was); return the
+        index into :meth:`setpoints` from which on every setpoint came after the restart (the emulator marks it at
+        its power-up).
+
+        With ``when_beyond`` [rad], the device restarts as soon as its right or left wing is past that angle (it
+        watches its own wings: a test that polled them from here could be seconds late on a busy machine); None if
+        that did not happen within ``timeout`` [s]."""
+        if when_beyond is None:
+            return self._call("replug")
+        return self.call("replug", (when_beyond, timeout), timeout=timeout + 10.0)
 
 
 

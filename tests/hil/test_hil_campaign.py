@@ -47,7 +47,7 @@ from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from rollflap_ros.cli import main
 from rollflap_ros.msg import RollCommand
-from support import REPO, installed_executable
+from support import REPO, installed_executable, wait_for_match
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 TRUE_C, TRUE_I, NOISE = 1.5, 0.1, 0.0005
@@ -69,7 +69,7 @@ def planner(start_process, *args: str, name: str):
 def wait_for_planner(driver: DriverClient, publishers: int) -> None:
     """The planner's profiles reach the driver once its publisher matched: the driver counts the matched publishers
     (the planner, this client, the campaign's own) in /diagnostics."""
-    assert driver.wait(lambda: driver.commands.get_subscription_count() > 0, 30.0)
+    assert wait_for_match(driver, driver.commands, subscriber="/planner", timeout=30.0)
     assert driver.wait(lambda: int(driver.diag_value("profile_publishers", "0")) >= publishers, 30.0), driver.diag()
 
 

@@ -17,7 +17,7 @@ from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.msg import RollCommand
-from support import REPO, installed_executable
+from support import REPO, installed_executable, wait_for_match
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 CALIBRATION = str(REPO / "launch_scripts" / "calibration" / "rig.yaml")
@@ -34,8 +34,8 @@ def rig_driver(ros_context, start_process, tmp_path):
     driver = DriverClient(ros_context, proc)
     assert driver.transition("configure"), proc.output()
     assert driver.transition("activate"), proc.output()
-    assert driver.wait(lambda: driver.commands.get_subscription_count() > 0 and len(driver.states) > 0, 15.0), \
-        proc.output()
+    assert wait_for_match(driver, driver.commands, subscriber="/planner", timeout=15.0), proc.output()
+    assert driver.wait(lambda: len(driver.states) > 0, 15.0), proc.output()
     # The planner's profiles reach the driver only once its publisher matched the driver's subscription: the driver
     # counts the matched publishers (the planner and this client) in /diagnostics.
     assert driver.wait(lambda: int(driver.diag_value("profile_publishers", "0")) >= 2, 15.0), driver.diag()
@@ -103,9 +103,14 @@ def test_a_device_restart_mid_stroke_is_reported_interrupted_and_the_next_stroke
     """Issue 13.9: a device restart mid-stroke was reported "flown" 0.0 from two device sessions."""
     rig, driver = rig_driver
     command(driver, 1, 30.0, 2.0)
-    assert wait_for_wings(driver, rig, 0.3, 20.0), why(driver, rig)
-    rig.replug()
-    restart = len(rig.setpoints())  # the log goes on across the restart (the emulator object stays)
+    # The rig restarts itself once its wings are past 0.3 rad, mid-stroke: when this process polled them and then
+    # asked for the restart, a loaded run's restart came after the 2 s stroke had ended (reported "flown").
+    # The log goes on across the restart (the emulator object stays). The index of its first setpoint after the
+    # restart is the one the rig marked at its power-up: asked for afterwards (len(rig.setpoints())), it counted the
+    # first setpoints the driver streamed to the re-armed rig as before the restart (a loaded run's audit found
+    # left_wing_flap 1.909802 -> 0.0 in one step there).
+    restart = rig.replug(when_beyond=0.3, timeout=20.0)
+    assert restart is not None, why(driver, rig)
     cut = driver.result_for(1, 5.0)
     assert cut is not None and cut.status == "interrupted" and cut.reason.startswith("link lost during"), cut
     # After the reconnect (the restarted rig's wings are at 0 again) the next stroke flies, from the start pose.

@@ -27,7 +27,7 @@ from rollflap_ros.messages import cycle_profile, stroke_from_msg
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.return_stroke import plan_return, predict
 from rollflap_ros.msg import DownstrokeProfile, RollCommand
-from support import REPO, installed_executable
+from support import REPO, installed_executable, wait_for_match
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # see the module docstring
@@ -83,8 +83,8 @@ def hil(request, ros_context, start_process, tmp_path):
     driver = DriverClient(ros_context, driver_proc)
     assert driver.transition("configure"), driver_proc.output()
     assert driver.transition("activate"), driver_proc.output()
-    assert driver.wait(lambda: driver.commands.get_subscription_count() > 0 and len(driver.states) > 0, 15.0), \
-        planner.output()
+    assert wait_for_match(driver, driver.commands, subscriber="/planner", timeout=15.0), planner.output()
+    assert driver.wait(lambda: len(driver.states) > 0, 15.0), planner.output()
     # The planner's profiles reach the driver only once its publisher matched the driver's subscription: the driver
     # counts the matched publishers (the planner and this client) in /diagnostics.
     assert driver.wait(lambda: int(driver.diag_value("profile_publishers", "0")) >= 2, 15.0), driver.diag()
