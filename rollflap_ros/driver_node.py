@@ -5,8 +5,10 @@ pose (at ``preposition_speed``, as every move to the safe pose), cleanup closes 
 ``stream_rate``, setpoints sampled from the latest ``downstroke_profile`` (the down-stroke, then the return stroke it
 plans, if any) or ``wing_commands`` passed through, and publishes ``roll_state`` (source "hardware")
 and ``joint_states`` from the device's telemetry, one StrokeResult per profile with a stroke on ``stroke_result``
-(flown, interrupted or refused), and ``/diagnostics``. ``~/estop`` (std_srvs/Trigger) cuts the servos until the node
-is re-activated. On SIGINT/SIGTERM (:func:`rollflap_ros.node_main.spin_node` calls :meth:`DriverNode.begin_exit`) it
+(flown, interrupted or refused), and ``/diagnostics``. ``~/estop`` (std_srvs/Trigger) cuts the servos, latches and
+takes the node from active to inactive: every profile meanwhile is refused at once ("e-stop latched ..."),
+``/diagnostics`` is ERROR, nothing moves, and ``activate`` clears the latch with a new handshake. On SIGINT/SIGTERM
+(:func:`rollflap_ros.node_main.spin_node` calls :meth:`DriverNode.begin_exit`) it
 deactivates, parks the wings and shuts down through its lifecycle.
 
 Publishers exist from configure to cleanup: ``roll_state`` and ``joint_states`` are lifecycle publishers, silent
@@ -79,6 +81,8 @@ BACKEND_CLASSES: dict[str, type[ServoBackend]] = {"maestro": MaestroBackend, "dy
 EXIT_PARK_TIME = 0.6 * EXIT_GRACE
 # Longest blocking park in cleanup or shutdown when the timer's parking has not finished yet [s].
 CLOSE_PARK_TIMEOUT = 3.0
+# The answer to a command while an e-stop is latched (the e-stop also takes the node to inactive).
+ESTOP_REFUSAL = "e-stop latched: the servos are cut; activate the driver to resume"
 
 
 def backend_from(values: dict) -> ServoBackend:
@@ -262,7 +266,7 @@ class DriverNode(LifecycleNode):
                                    throttle_duration_sec=1.0)
             return
         if not streamer.play(ticket, now=time.monotonic()):
-            self._refuse(msg, "driver not active")
+            self._refuse(msg, ESTOP_REFUSAL if streamer.estopped else "driver not active")
 
     def _refuse(self, msg: DownstrokeProfile, reason: str) -> None:
         self._counts["profiles_refused"] += 1
@@ -290,9 +294,11 @@ class DriverNode(LifecycleNode):
             return response
         outcomes = self._streamer.estop()
         response.success = True
-        response.message = "servos cut; deactivate and activate the driver to resume"
-        self.get_logger().warning("E-STOP")
+        response.message = "servos cut; the driver is inactive until it is activated again"
+        self.get_logger().warning("E-STOP: servos cut; activate the driver to resume")
         self._publish_results(outcomes)
+        if self._streamer.active:
+            self.trigger_deactivate()  # the latch is not "active": ros2 lifecycle get says so, activate resumes
         return response
 
     # --- outputs
@@ -362,7 +368,7 @@ class DriverNode(LifecycleNode):
         elif backend.silent():
             level, message = DiagnosticStatus.ERROR, "device silent"
         elif backend.estopped:
-            level, message = DiagnosticStatus.WARN, "e-stop latched"
+            level, message = DiagnosticStatus.ERROR, "e-stop latched: servos cut, activate the driver to resume"
         elif streamer.active:
             level, message = DiagnosticStatus.OK, "streaming"
         else:

@@ -190,8 +190,20 @@ def test_lifecycle_stream_watchdog_unplug_estop_deactivate(start_driver, backend
         fly_stream(driver, 0.2, lambda t: 0.5, lambda t: 0.5)
         if backend == "maestro":
             assert emu.targets[:2] == [0, 0]
-        assert driver.wait(lambda: driver.diag()[1] == "e-stop latched", 3.0), driver.diag()
-        assert driver.transition("deactivate") and driver.transition("cleanup")
+        # The latch is not "active": the lifecycle says inactive, /diagnostics ERROR, and a command is answered at
+        # once, refused with the reason (it used to wait unanswered until a deactivate).
+        assert driver.state() == "inactive"
+        assert driver.wait(lambda: driver.diag()[:2] == (2, "e-stop latched: servos cut, activate the driver to "
+                                                            "resume"), 3.0), driver.diag()
+        sent = time.monotonic()
+        driver.profile(7, duration=0.3, sweep_right=0.3, sweep_left=0.2)
+        refused = driver.result_for(7, 5.0)
+        assert refused is not None and refused.status == "refused", refused
+        assert refused.reason == "e-stop latched: the servos are cut; activate the driver to resume", refused
+        assert time.monotonic() - sent < 5.0
+        if backend == "maestro":
+            assert emu.targets[:2] == [0, 0]  # still cut: no parking, no stroke
+        assert driver.transition("cleanup")
         assert driver.state() == "unconfigured"
         # Every setpoint that reached the device was inside the calibration's limits.
         if backend == "maestro":
@@ -348,7 +360,8 @@ def test_estop_and_device_restart_mid_stroke_are_reported_and_the_next_motion_is
         where = maestro_pairs(emu)[-1]
         # Re-activation after the e-stop (the channels read 0): the first target is a limited step from there.
         since = len(emu.log)
-        assert driver.transition("deactivate") and driver.transition("activate")
+        assert driver.state() == "inactive"  # the e-stop took the driver out of active
+        assert driver.transition("activate")
         driver.profile(12, duration=0.3, sweep_right=0.3, sweep_left=0.2)
         flown = driver.result_for(12, 10.0)
         assert flown is not None and flown.status == "flown" and flown.reason == "", flown

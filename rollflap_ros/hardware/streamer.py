@@ -220,6 +220,11 @@ class SetpointStreamer:
         return self._active
 
     @property
+    def estopped(self) -> bool:
+        """Whether an e-stop is latched: the servos are cut, and nothing is taken until :meth:`activate`."""
+        return self.backend.estopped
+
+    @property
     def parking(self) -> bool:
         """Inactive, and still bringing the wings to the safe pose."""
         return self._parking
@@ -332,8 +337,8 @@ class SetpointStreamer:
 
     # ---- inputs -----------------------------------------------------------------------------
     def play(self, ticket: StrokeTicket, *, now: float) -> bool:
-        """Queue ``ticket``, arrived at ``now`` [s]; False (and dropped) if not active."""
-        if not self._active:
+        """Queue ``ticket``, arrived at ``now`` [s]; False (and dropped) if not active or an e-stop is latched."""
+        if not self._active or self.estopped:
             return False
         self._arrivals[id(ticket)] = now
         self._player.play(ticket)

@@ -151,7 +151,7 @@ def test_a_stroke_cut_by_estop_or_deactivate_is_reported_interrupted(device, dri
         got = results_for(results, command_id)
         assert len(got) == 1 and got[0].status == "interrupted" and got[0].reason, [(r.status, r.reason) for r in got]
         if cut == "estop":
-            assert client.transition("deactivate")
+            assert client.state() == "inactive"  # the e-stop takes the driver out of active; activate resumes
         assert client.transition("activate"), client.process.output()[-3000:]
         figures.add("faults_survived")
     result = audit(dev, marks=[], figures=figures)

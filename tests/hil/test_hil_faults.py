@@ -91,7 +91,13 @@ def test_an_estop_mid_stroke_is_reported_interrupted_and_the_rig_flies_again_aft
     held = rig.state()["wings"]
     time.sleep(0.3)
     assert rig.state()["wings"] == held  # nothing moves while latched, not even the rig's own watchdog
-    assert driver.transition("deactivate") and driver.transition("activate")
+    assert driver.state() == "inactive"  # the e-stop took the driver out of active
+    command(driver, 4, 10.0, 0.1)  # while latched: answered at once, refused with the reason
+    refused = driver.result_for(4, 5.0)
+    assert refused is not None and refused.status == "refused" and refused.reason.startswith("e-stop latched"), \
+        refused
+    assert rig.state()["wings"] == held
+    assert driver.transition("activate")
     command(driver, 3, 10.0, 0.1)
     flown = driver.result_for(3, 15.0)
     assert flown is not None and flown.status == "flown" and math.isfinite(flown.flown_roll), flown
