@@ -207,3 +207,21 @@ def test_the_model_subcommands_still_run_on_valid_values(capsys):
     assert json.loads(capsys.readouterr().out)["feasible"]
     assert main(["plan", "--range", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["reachable_max_deg"] == pytest.approx(63.8, abs=0.1)
+
+
+@pytest.mark.parametrize("backend, args, words", [
+    ("rig", ["--c-star", "nan"], "--c-star must be within [0.001, 100], got nan"),
+    ("rig", ["--c-star", "1e308"], "--c-star must be within [0.001, 100]"),
+    ("rig", ["--i-star", "-1"], "--i-star must be within [0, 10]"),
+    ("rig", ["--u-star", "inf"], "--u-star must be within [0, 50]"),
+    ("rig", ["--stroke-duration", "0"], "--stroke-duration must be within [0.005, 10] s"),
+    ("rig", ["--telemetry-rate", "-5"], "--telemetry-rate must be within [1, 1000] Hz"),
+    ("maestro", ["--serial-timeout", "inf"], "--serial-timeout must be within [0, 3600] s"),
+    ("dynamixel", ["--ids", "1", "1"], "--ids must be different IDs"),
+    ("dynamixel", ["--ids", "999"], "--ids must be within [0, 252]"),
+])
+def test_emulate_refuses_each_out_of_range_flag_before_it_serves(backend, args, words, capsys):
+    """The emulators parse their own flags (``rollflap emulate --backend X -- ...``): checked before a pty exists."""
+    assert main(["emulate", "--backend", backend, "--", *args]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err, err

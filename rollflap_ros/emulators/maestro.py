@@ -8,6 +8,7 @@ from typing import Sequence
 from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import maestro
 from rollflap_ros.hardware.maestro import CommandParser, MaestroError, Op
+from rollflap_ros.model import checks
 
 __all__ = ["MaestroEmulator", "main"]
 
@@ -119,6 +120,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build(args: argparse.Namespace) -> MaestroEmulator:
+    checks.within("--serial-timeout", args.serial_timeout, 0.0, 3600.0, unit="s")
     return MaestroEmulator(port=args.port, protocol_crc=args.crc, serial_timeout=args.serial_timeout)
 
 

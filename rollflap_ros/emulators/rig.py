@@ -24,7 +24,9 @@ from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_f
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.clock_map import ClockMap
 from rollflap_ros.hardware.riglink import ErrorCode, FrameReader, MsgType, Role, Status
-from rollflap_ros.model.params import ModelParams
+from rollflap_ros.model import checks
+from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
+from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, ModelParams
 from rollflap_ros.sim.rig import RigSimulator
 
 __all__ = ["RigEmulator", "StreamServo", "main"]
@@ -338,6 +340,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def build(args: argparse.Namespace) -> RigEmulator:
+    """The emulated rig of the command line's flags, each checked against the model's range (ValueError)."""
+    checks.within("--c-star", args.c_star, *C_STAR_RANGE)
+    checks.within("--i-star", args.i_star, *I_STAR_RANGE)
+    checks.within("--u-star", args.u_star, *U_STAR_RANGE)
+    checks.within("--stroke-duration", args.stroke_duration, *STROKE_DURATION_RANGE, unit="s")
+    checks.within("--telemetry-rate", args.telemetry_rate, 1, 1000, unit="Hz")  # at most the physics rate
     return RigEmulator(port=args.port, params=ModelParams(c_star=args.c_star, i_star=args.i_star,
                                                           u_star=args.u_star),
                        stroke_duration=args.stroke_duration, telemetry_rate_hz=args.telemetry_rate)
