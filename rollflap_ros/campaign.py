@@ -56,7 +56,7 @@ from rollflap_ros.model.kinematics import MAX_SWEEP, STROKE_DURATION_RANGE
 
 __all__ = [
     "CSV_FIELDS", "DEFAULTS", "FolderState", "MAX_CSV_TEXT", "MAX_PLAN_BYTES", "MAX_PLAN_FILE_BYTES", "MAX_TRIALS",
-    "MAX_TRIALS_BYTES", "check_folder", "NOT_PLANNED", "OpenLoopStroke", "PLAN_FILE", "Plan",
+    "MAX_TRIALS_BYTES", "check_folder", "csv_row", "NOT_PLANNED", "OpenLoopStroke", "PLAN_FILE", "Plan",
     "PlanError", "REPORT_FILE", "STATUSES", "TIMEOUT", "TRIALS_FILE", "Trial", "TrialRecord", "folder_state",
     "load_plan", "open_loop_plan", "parse_plan", "pending_trials", "read_trials_csv", "recording_name",
     "report_figure", "summary_record", "trials_of", "write_plan_file", "write_trials_csv",
@@ -485,8 +485,14 @@ def write_trials_csv(*, path: str | os.PathLike[str], records: Sequence[TrialRec
     writer = csv.writer(stream)
     writer.writerow(CSV_FIELDS)
     for record in sorted(records, key=lambda r: r.index):
-        writer.writerow([_csv_text(getattr(record, name)) for name in CSV_FIELDS])
+        writer.writerow(csv_row(record))
     _write_own(path=path, data=stream.getvalue())
+
+
+def csv_row(record: TrialRecord) -> list[str]:
+    """The cells of ``record``'s row in ``trials.csv``, in :data:`CSV_FIELDS` order, as :func:`read_trials_csv` reads
+    them back: floats in full (``repr``), NaN and None as empty cells, booleans ``true``/``false``."""
+    return [_csv_text(getattr(record, name)) for name in CSV_FIELDS]
 
 
 def _write_own(*, path: str | os.PathLike[str], data: str | bytes) -> None:

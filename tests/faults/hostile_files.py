@@ -22,7 +22,6 @@ from __future__ import annotations
 import csv
 import functools
 import io
-import math
 import os
 import struct
 import sys
@@ -96,16 +95,6 @@ TARGET_TEXT = "precious file outside the campaign folder: {name}\n"
 PLANTED = ("trials.csv.tmp", "plan.yaml.tmp", "run-002.mcap", "report.png")
 
 
-def _csv_text(value: Any) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else ""
-    return str(value)
-
-
 def plan_document(plan: Any, *, runs: Sequence[Any] = (), fingerprint: str | None = None,
                   plan_value: Any = "normalised") -> dict[str, Any]:
     """The document ``plan.yaml`` holds (as ``rollflap_ros.campaign.write_plan_file`` writes it)."""
@@ -127,7 +116,7 @@ def run_entry(run: int = 1) -> dict[str, Any]:
 
 def trial_rows(plan: Any, *, done: int | None = None, run: int = 1) -> list[list[str]]:
     """``trials.csv`` rows (header first) for the first ``done`` trials of ``plan`` (all by default), all flown."""
-    from rollflap_ros.campaign import CSV_FIELDS, TrialRecord, trials_of
+    from rollflap_ros.campaign import CSV_FIELDS, TrialRecord, csv_row, trials_of
 
     trials = trials_of(plan=plan)
     rows = [list(CSV_FIELDS)]
@@ -137,7 +126,7 @@ def trial_rows(plan: Any, *, done: int | None = None, run: int = 1) -> list[list
                              predicted_roll_deg=1.5, flown_roll_deg=1.25, roll_error_deg=-0.25, final_roll_rate=0.01,
                              predicted_roll_rate=0.0, feasible=True, stroke_duration=trial.stroke_duration,
                              servo_model="ideal", run=run, recording=f"run-{run:03d}.mcap")
-        rows.append([_csv_text(getattr(record, name)) for name in CSV_FIELDS])
+        rows.append(csv_row(record))
     return rows
 
 
