@@ -36,6 +36,8 @@
     servo_dead_time: 0.0         # [s]
     wing_min: -0.17453292519943295   # [rad] -10 deg; wing_min/wing_max: the rig's joint range, as in the URDF and
     wing_max: 2.9                    # [rad] 166 deg;  calibration/rig.yaml (rollflap_ros.domain.limits.WING_RANGE)
+    wing_max_speed: 60.0     # [rad/s] the rig's wing speed limit, as the URDF's velocity and calibration/rig.yaml's
+                             # max_speed (rollflap_ros.domain.limits.WING_MAX_SPEED); servo_max_speed is it too
     roll_noise_stddev: 0.0   # [rad]
     roll_bias: 0.0           # [rad]
     noise_seed: 0

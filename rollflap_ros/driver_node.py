@@ -52,7 +52,7 @@ from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publis
                                    ticket_from_msg)
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from rollflap_ros.node_main import EXIT_GRACE, spin_node
-from rollflap_ros.ros_params import ParamSpec, check_choices
+from rollflap_ros.ros_params import ParamSpec, check_choices, declare_spec
 
 DRIVER_PARAMS = (
     ParamSpec("port", "", "device path of the serial port (e.g. /dev/ttyACM0, or an emulator's pty); URLs are refused"),
@@ -116,7 +116,7 @@ class DriverNode(LifecycleNode):
         self._param_problems: list[str] = []
         for spec in DRIVER_PARAMS:
             try:
-                self.declare_parameter(spec.name, spec.default, spec.descriptor())
+                declare_spec(self, spec)  # a whole number for a double taken as that float
             except ParameterException as error:
                 self._param_problems.append(f"parameter {spec.name}: {error}")
                 self.declare_parameter(spec.name, spec.default, spec.descriptor(), ignore_override=True)

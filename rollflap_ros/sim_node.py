@@ -38,6 +38,12 @@ How strokes follow each other (``trial_from_rest``):
 
 ``bearing_viscous`` and ``bearing_coulomb`` add bearing friction to the body's roll (zero: the paper's model).
 
+Every wing setpoint, of a stroke or streamed, passes the rig's limit check (:class:`~rollflap_ros.domain.limits.
+SetpointLimiter`): the joint range ``wing_min``/``wing_max`` and the speed limit ``wing_max_speed``, by default the
+rig's (``WING_RANGE``, ``WING_MAX_SPEED`` in :mod:`rollflap_ros.domain.limits`). A step on ``wing_commands`` moves the
+wings there at that speed, not in one tick; a stroke within the limit flies as planned, a faster one is slowed and its
+StrokeResult counts the pairs (``setpoints_rate_limited``), as the driver does (:mod:`rollflap_ros.sim.flight`).
+
 Every profile that carries a stroke gets exactly one StrokeResult, whose ``status`` says what became of it:
 
 - "flown": it ran to its end.
@@ -74,7 +80,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from rollflap_ros.domain.limits import WING_RANGE, JointLimits
+from rollflap_ros.domain.limits import WING_MAX_SPEED, WING_RANGE, JointLimits
 from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, StrokeOutcome
 from rollflap_ros.domain.periods import PeriodStats
 from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
@@ -99,7 +105,8 @@ SIM_PARAMS = MODEL_PARAMS + (
               "oldest waiting one (start-up only)", "", 1, 1000, read_only=True),
     ParamSpec("servo_model", "ideal", "how the wings follow their setpoints", choices=("ideal", "lag")),
     ParamSpec("servo_time_constant", 0.005, "first-order lag of the servo (servo_model lag)", "s", 0.0, 1.0),
-    ParamSpec("servo_max_speed", 60.0, "servo speed limit (servo_model lag)", "rad/s", 0.1, 1e4),
+    # Default: the rig's wing speed limit, the one the URDF and the rig's calibration carry (domain.limits).
+    ParamSpec("servo_max_speed", WING_MAX_SPEED, "servo speed limit (servo_model lag)", "rad/s", 0.1, 1e4),
     ParamSpec("servo_max_accel", 1e5, "servo acceleration limit (servo_model lag)", "rad/s^2", 1.0, 1e8),
     ParamSpec("servo_dead_time", 0.0, "servo dead time (servo_model lag)", "s", 0.0, 0.5),
     # Default: the rig's joint range, the one the URDF and the rig's calibration carry (rollflap_ros.domain.limits).
@@ -107,6 +114,8 @@ SIM_PARAMS = MODEL_PARAMS + (
               -math.pi, 0.0),
     ParamSpec("wing_max", WING_RANGE[1], "highest wing joint angle; setpoints above are clamped", "rad",
               0.0, math.pi),
+    ParamSpec("wing_max_speed", WING_MAX_SPEED, "wing speed limit of the setpoints, as the rig's calibration "
+              "max_speed; faster steps are slowed (a stroke within it flies as planned)", "rad/s", 0.1, 1e4),
     ParamSpec("trial_from_rest", True, "true: every stroke is a trial from rest (the rig is re-centred when it "
               "starts); false: continuous, the roll carries over and planned return strokes are flown"),
     # The driver's names, meanings and ranges (driver_node.DRIVER_PARAMS): the same stroke-start rule on both rigs.
@@ -129,7 +138,7 @@ SIM_PARAMS = MODEL_PARAMS + (
 # only what is published.
 FLIGHT_PARAMS = frozenset(("c_star", "i_star", "u_star", "stroke_duration", "servo_model", "servo_time_constant",
                            "servo_max_speed", "servo_max_accel", "servo_dead_time", "wing_min", "wing_max",
-                           "trial_from_rest", "preposition_speed", "settle_time", "bearing_viscous",
+                           "wing_max_speed", "trial_from_rest", "preposition_speed", "settle_time", "bearing_viscous",
                            "bearing_coulomb"))
 SENSOR_PARAMS = frozenset(("roll_noise_stddev", "roll_bias", "noise_seed"))
 
@@ -237,8 +246,9 @@ def flight_parts(*, values: dict) -> dict:
     -------
     dict
         ``rig`` (RigSimulator, with its bearing friction), ``servo_right``, ``servo_left`` (IdealServo or LagServo),
-        ``limits`` (JointLimits [rad], both wings), ``trial_from_rest``, ``preposition_speed`` [rad/s] and
-        ``settle_time`` [s]: the keyword arguments of :class:`RigFlight` and :meth:`RigFlight.reconfigure`.
+        ``limits`` (JointLimits [rad] and speed limit [rad/s], both wings), ``trial_from_rest``,
+        ``preposition_speed`` [rad/s] and ``settle_time`` [s]: the keyword arguments of :class:`RigFlight` and
+        :meth:`RigFlight.reconfigure`.
     """
     def servo():
         if values["servo_model"] == "ideal":
@@ -250,7 +260,8 @@ def flight_parts(*, values: dict) -> dict:
                        stroke_duration=values["stroke_duration"], bearing_viscous=values["bearing_viscous"],
                        bearing_coulomb=values["bearing_coulomb"])
     return {"rig": rig, "servo_right": servo(), "servo_left": servo(),
-            "limits": JointLimits(low=values["wing_min"], high=values["wing_max"]),
+            "limits": JointLimits(low=values["wing_min"], high=values["wing_max"],
+                                  max_speed=values["wing_max_speed"]),
             "trial_from_rest": values["trial_from_rest"], "preposition_speed": values["preposition_speed"],
             "settle_time": values["settle_time"]}
 

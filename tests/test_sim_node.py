@@ -132,6 +132,38 @@ def test_streamed_wing_commands_drive_the_wings_and_an_asymmetric_stream_rolls_t
 
 
 @pytest.mark.ros
+def test_a_step_on_wing_commands_moves_the_wing_at_the_rigs_speed_limit_and_a_planned_stroke_is_not_slowed(
+        start_sim):
+    """Issue 24 item 9: one 1.5 rad step moved the default sim's wing at 750 rad/s; the rig's wings move at most
+    WING_MAX_SPEED (60 rad/s). Measured as a user would, from /joint_states and its stamps (physics time)."""
+    from rollflap_ros.domain.limits import WING_MAX_SPEED
+
+    rig = start_sim()
+    assert rig.wait(lambda: len(rig.joints) > 0 and rig.wing_commands.get_subscription_count() > 0, 10.0)
+    start = len(rig.joints)
+    rig.stream(1.5, 0.0)
+    assert rig.wait(lambda: abs(rig.joints.messages[-1].position[1] - 1.5) < 1e-9, 5.0), rig.process.output()
+    assert rig.wait(lambda: False, 0.05) is False  # a few more states at rest there
+    states = rig.joints.messages[start:]
+    origin = stamp_ns(states[0].header.stamp)  # whole nanoseconds: a float of seconds since 1970 keeps only 0.2 us
+    samples = np.array([((stamp_ns(m.header.stamp) - origin) * 1e-9, m.position[1]) for m in states])
+    speeds = np.abs(np.diff(samples[:, 1])) / np.diff(samples[:, 0])
+    assert speeds.max() <= WING_MAX_SPEED * (1 + 1e-6), speeds.max()
+    assert speeds.max() >= 0.9 * WING_MAX_SPEED  # at the limit, not slower (sensor-data QoS may drop a state)
+    moving = samples[(samples[:, 1] > 1e-9) & (samples[:, 1] < 1.5 - 1e-9)]
+    assert len(moving) >= 5  # 25 ms on the way at 500 Hz: about 12 states, not one tick
+    n = len(rig.diagnostics)
+    assert rig.wait(lambda: len(rig.diagnostics) > n, 5.0)
+    values = {kv.key: kv.value for kv in diagnostics_status(rig).values}
+    assert values["setpoints_rate_limited"] == "1"  # the one streamed pair, counted once, as the driver counts it
+    # A planned stroke within the limit (peak 2 * 120 deg / 0.1 s = 41.9 rad/s) flies as predicted, not slowed.
+    profile = reference_profile(11, 60.0, 120.0)
+    result = rig.fly(profile)
+    assert result.status == "flown" and result.setpoints_rate_limited == 0
+    assert abs(math.degrees(result.flown_roll - profile.predicted_roll)) <= 0.05
+
+
+@pytest.mark.ros
 def test_reset_returns_the_rig_to_rest(start_sim, ros_context):
     rig = start_sim()
     rig.fly(reference_profile(3, 50.0, 110.0))

@@ -14,7 +14,8 @@ PAIR, as in StrokeResult:
 - clamped (:attr:`SetpointLimiter.angle_clamp_count`): an angle of the pair was outside its joint's limits and was
   clamped;
 - rate-limited (:attr:`SetpointLimiter.rate_limit_count`): a joint's step exceeded ``max_speed * min(dt,
-  max_step_time)`` and was shortened (only for joints with a speed limit).
+  max_step_time)`` (by more than rounding, :data:`STEP_TOLERANCE`) and was shortened (only for joints with a speed
+  limit).
 
 A pair both clamped and rate-limited counts once in each.
 
@@ -26,7 +27,16 @@ inside :meth:`SetpointLimiter.counting`, which limits as always but counts only 
 :data:`WING_RANGE` is the rig's wing joint range, the one source of it: the sim's ``wing_min``/``wing_max``
 defaults, the URDF's joint limits (``launch_scripts/rollflap_rig.urdf``), ``launch_scripts/rollflap.yaml`` and the
 rig's calibration (``launch_scripts/calibration/rig.yaml``) carry it; ``tests/domain/test_limits.py`` checks that
-they do (docs/architecture.md, "Joint limits").
+they do (docs/architecture.md, "Joint limits"). :data:`WING_MAX_SPEED` is the rig's wing speed limit, the one source
+of it in the same way: the sim's ``wing_max_speed`` and ``servo_max_speed`` defaults, the URDF's joint ``velocity``,
+``launch_scripts/rollflap.yaml`` and the rig's calibration ``max_speed`` carry it; ``tests/sim/test_speed_limit.py``
+checks that they do.
+
+A step longer than the speed limit allows only by rounding (:data:`STEP_TOLERANCE`) is within the limit and is taken
+as asked: a planned stroke whose peak speed is the limit itself (the planner's sweep cap ``max_wing_speed * t_f /
+2``) samples steps of ``max_speed * dt`` up to rounding, and a step across a kink of its speed may last a few
+femtoseconds; the limiter must not bend (nor count) such a stroke for the rounding. Bent, the sim would drop the
+stroke's planned rates for that step and fly another roll (up to 0.4 deg for a smooth stroke at the limit).
 """
 from __future__ import annotations
 
@@ -38,6 +48,15 @@ from dataclasses import dataclass
 # The rig's wing joint range [rad], down-stroke positive from the stroke-start pose: 10 deg of room above the start
 # pose, and 2.9 rad (166 deg: the largest sweep, 160 deg, plus 6) below it.
 WING_RANGE: tuple[float, float] = (math.radians(-10.0), 2.9)
+
+# The rig's wing speed limit [rad/s], each wing: above the peak joint speed 2 * sweep / t_f of the largest planned
+# stroke at the default stroke duration (2 * 160 deg / 0.1 s = 55.9 rad/s).
+WING_MAX_SPEED: float = 60.0
+
+# A step at most this much longer than max_speed * dt counts as within the speed limit: floating-point rounding
+# only (relative to the step allowed, and absolute [rad] for the sub-steps of a few femtoseconds that a stroke's kink
+# next to a tick's end makes), never a speed a device could tell.
+STEP_TOLERANCE: tuple[float, float] = (1e-13, 5e-16)
 
 # Longest time one step may count for the speed limit [s]: 10 periods at 500 Hz.
 MAX_STEP_TIME = 0.02
@@ -76,7 +95,8 @@ class LimitedSetpoint:
     angle_clamped
         A requested angle was outside its limits and was clamped.
     rate_limited
-        A joint's step exceeded ``max_speed * min(dt, max_step_time)`` and was shortened.
+        A joint's step exceeded ``max_speed * min(dt, max_step_time)`` (by more than rounding, :data:`STEP_TOLERANCE`)
+        and was shortened.
     """
 
     right: float
@@ -241,10 +261,13 @@ class SetpointLimiter:
             # A stalled stream (GC pause, reconnect) must not turn into one big jump that the servo would then make
             # at its own top speed: the step is bounded as if at most max_step_time had passed.
             max_step = joint.max_speed * min(dt, self._max_step_time)
-            step = min(max(clamped - previous, -max_step), max_step)
-            rated_any |= step != clamped - previous
+            step = clamped - previous
+            if abs(step) <= max_step * (1.0 + STEP_TOLERANCE[0]) + STEP_TOLERANCE[1]:  # within, up to rounding
+                self._last[index] = clamped
+                continue
+            rated_any = True
             # previous and clamped are both inside the limits, so the stepped value is too.
-            self._last[index] = joint.clamp(previous + step)
+            self._last[index] = joint.clamp(previous + math.copysign(max_step, step))
         self.angle_clamp_count += clamped_any and self._counting[1]
         self.rate_limit_count += rated_any and self._counting[2]
         return LimitedSetpoint(self._last[0], self._last[1], angle_clamped=clamped_any, rate_limited=rated_any)

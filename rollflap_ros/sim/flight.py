@@ -6,9 +6,24 @@ Build a :class:`RigFlight` from a :class:`~rollflap_ros.sim.rig.RigSimulator`, t
 rate (the sim node does). Everything that a stroke does to the simulated rig is decided here.
 
 Every setpoint, from a stroke or streamed, passes the one limit check both rigs share
-(:class:`rollflap_ros.domain.limits.SetpointLimiter`, :attr:`RigFlight.limiter`): a pair with a NaN/inf angle is
-rejected (both wings hold their last good angle), an out-of-range one clamped, each counted once per pair. The sim's
-check has no speed limit: how fast the wings follow is the servo model's (``LagServo.max_speed``).
+(:class:`rollflap_ros.domain.limits.SetpointLimiter`, :attr:`RigFlight.limiter`), with the angle range and, when
+the limits have one, the speed limit of the wings (the sim node gives the rig's,
+:data:`rollflap_ros.domain.limits.WING_MAX_SPEED`): a pair with a NaN/inf angle is rejected (both wings hold their
+last good angle), an out-of-range one clamped, a step faster than the speed limit shortened, each counted once per
+pair. The speed limit acts as on the rig (the driver's :mod:`rollflap_ros.hardware.streamer`):
+
+- a stroke's setpoints (and the way back to the start pose) pass it one sub-step at a time, each step bounded by
+  ``max_speed`` times the sub-step's duration. A stroke whose joint speed stays within the limit (its peak,
+  ``2 * sweep / t_f``, at most ``max_speed``: what the planner's ``max_wing_speed`` ensures) is flown exactly as
+  planned, its planned rates included (a step longer than the limit allows only by rounding is within it,
+  :data:`~rollflap_ros.domain.limits.STEP_TOLERANCE`); a faster one is slowed where it is too fast, and its
+  outcome counts the pairs that were (``setpoints_rate_limited``), as on the rig;
+- a streamed pair is checked (rejected or clamped, counted) when it arrives, and held: each tick moves the wings
+  towards it by at most ``max_speed * dt``, counted as rate-limited at most once per pair, at its first shortened
+  step (a 1.5 rad step at 60 rad/s takes 25 ms, not one tick).
+
+How fast the wings then follow the limited setpoints is the servo model's (``IdealServo`` at once, ``LagServo``
+with its lag and its own ``max_speed``).
 
 Two modes (``trial_from_rest``):
 
@@ -72,10 +87,8 @@ _IDLE, _PREPOSITION, _DOWN, _RETURN = "idle", "preposition", "down-stroke", "ret
 
 
 def _limiter(limits: JointLimits, counted: SetpointLimiter | None = None) -> SetpointLimiter:
-    """The limit check for both wings with ``limits`` (no speed limit), at the start pose; it carries on the counts
-    of ``counted``, if given."""
-    if limits.max_speed is not None:
-        raise ValueError("RigFlight: the sim's wing limits have no speed limit (the servo model has one)")
+    """The limit check for both wings with ``limits`` (angle range and speed limit, if any), at the start pose; it
+    carries on the counts of ``counted``, if given."""
     limiter = SetpointLimiter(joints=(limits, limits), safe_pose=(0.0, 0.0))
     if counted is not None:
         limiter.nonfinite_count = counted.nonfinite_count
@@ -96,8 +109,8 @@ class RigFlight:
         Servo models with ``update(*, setpoint, dt, setpoint_rate) -> (angle, rate)`` and ``reset(angle=0.0)``.
     limits : JointLimits
         Angle range of each wing [rad] (down-stroke positive from the stroke-start position; the start pose, 0, inside
-        it; no ``max_speed``). Every setpoint, from a stroke or streamed, passes :attr:`limiter` with these before it
-        reaches a servo.
+        it) and its speed limit [rad/s] (``max_speed``; None: none). Every setpoint, from a stroke or streamed,
+        passes :attr:`limiter` with these before it reaches a servo.
     max_queued : int or None
         Most strokes that may wait behind the flying one (>= 1); None for no bound. A stroke queued beyond it
         supersedes the oldest waiting one.
@@ -115,7 +128,7 @@ class RigFlight:
     ----------
     limiter : SetpointLimiter
         The limit check; its ``nonfinite_count``, ``angle_clamp_count``, ``rate_limit_count`` are the setpoint pairs
-        rejected, clamped, rate-limited (never, here) so far.
+        rejected, clamped, rate-limited so far.
     """
 
     rig: RigSimulator
@@ -136,7 +149,8 @@ class RigFlight:
     _roll_at_start: float = 0.0  # ψ when the down-stroke started [rad]
     _roll_at_down_end: float = 0.0  # ψ when the down-stroke ended [rad]
     _down: tuple[float, float] = (math.nan, math.nan)  # the flown down-stroke's roll [rad] and final rate [rad/s]
-    _streamed: tuple[float, float] | None = None
+    _streamed: tuple[float, float] | None = None  # the held streamed pair, checked (finite, inside the range)
+    _streamed_rate_counted: bool = False  # whether the held pair counted as rate-limited already
     _wings: tuple[float, float] = (0.0, 0.0)
     _max_error: float = 0.0
     _counts_at_start: tuple[int, int, int] = (0, 0, 0)
@@ -193,10 +207,13 @@ class RigFlight:
     def stream(self, *, right: float, left: float) -> None:
         """Hold these wing setpoints [rad] from the next tick on (ignored while a stroke is flying).
 
-        They pass the limit check once, here: a pair with a NaN/inf angle is rejected (both wings hold their last good
-        angle), an out-of-range one clamped.
+        They are checked and counted once, here: a pair with a NaN/inf angle is rejected (both wings hold their last
+        good angle), an out-of-range one clamped. Each tick then moves the wings towards the held pair within the
+        speed limit (counted as rate-limited at most once, at the first step the limit shortens).
         """
-        self._streamed = self._checked((right, left))
+        verdict = self.limiter.check(right=right, left=left)
+        self._streamed = (verdict.right, verdict.left)
+        self._streamed_rate_counted = False
 
     @property
     def busy(self) -> bool:
@@ -283,7 +300,7 @@ class RigFlight:
         if self._phase is _PREPOSITION:
             return self._preposition(dt=dt)
         if self._active is None:
-            target = self._streamed if self._streamed is not None else self.limiter.last
+            target = self._streamed_step(dt=dt) if self._streamed is not None else self.limiter.last
             self._advance(dt=dt, target=target, rates=(None, None), mid_rates=None)
             return None
         return self._fly(dt=dt, span=dt)
@@ -295,7 +312,7 @@ class RigFlight:
             tick_end = self._elapsed + span
             for t, q_r, q_l, qd_r, qd_l, mid_r, mid_l in self._substeps(dt=dt, end=min(tick_end, segment.duration)):
                 planned = (q_r, q_l)
-                target = self._checked(planned)
+                target = self._checked(planned, dt=t - self._elapsed)
                 exact = target == planned  # unless the limit check changed the setpoint
                 rates = (qd_r, qd_l) if exact else (None, None)
                 # Ideal servos move exactly as planned, so the rig may use the plan's rates inside the step too.
@@ -329,7 +346,7 @@ class RigFlight:
         step = self.preposition_speed * dt
         # Each wing by at most `step` towards 0: the setpoints move at preposition_speed at most.
         toward = tuple(q - min(max(q, -step), step) for q in self.limiter.last)
-        self._advance(dt=dt, target=self._checked(toward), rates=(None, None), mid_rates=None)
+        self._advance(dt=dt, target=self._checked(toward, dt=dt), rates=(None, None), mid_rates=None)
         return None
 
     def _at_start_pose(self) -> bool:
@@ -384,8 +401,18 @@ class RigFlight:
         self._wings = (angle_r, angle_l)
         self._max_error = max(self._max_error, abs(angle_r - target[0]), abs(angle_l - target[1]))
 
-    def _checked(self, target: tuple[float, float]) -> tuple[float, float]:
-        limited = self.limiter.limit(right=target[0], left=target[1])
+    def _checked(self, target: tuple[float, float], *, dt: float) -> tuple[float, float]:
+        """``target`` [rad] through the limit check, as the step of a (sub-)step of ``dt`` s; counted."""
+        limited = self.limiter.limit(right=target[0], left=target[1], dt=dt)
+        return (limited.right, limited.left)
+
+    def _streamed_step(self, *, dt: float) -> tuple[float, float]:
+        """This tick's step [rad] towards the held streamed pair (counted when it arrived): within the speed limit,
+        counted as rate-limited once per pair, as the driver re-sends a held pair."""
+        limiter = self.limiter
+        with limiter.counting(nonfinite=False, angle_clamped=False, rate_limited=not self._streamed_rate_counted):
+            limited = limiter.limit(right=self._streamed[0], left=self._streamed[1], dt=dt)
+        self._streamed_rate_counted |= limited.rate_limited
         return (limited.right, limited.left)
 
     def _counts(self) -> tuple[int, int, int]:

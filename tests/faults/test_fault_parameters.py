@@ -64,10 +64,14 @@ def hostile_values(spec) -> list[ParameterValue]:
             out += [value(T.PARAMETER_INTEGER, int(spec.low) - 1), value(T.PARAMETER_INTEGER, int(spec.high) + 1)]
     elif isinstance(default, float):
         out += [value(T.PARAMETER_DOUBLE, v) for v in (math.nan, math.inf, -math.inf, 1e300, -1e300)]
-        out += [value(T.PARAMETER_INTEGER, 1), value(T.PARAMETER_BOOL, False)]
+        # A whole number is taken as that float (issue 24 item 3): only one out of range is hostile. The margins are
+        # wide: rclpy's range check has a 1e-6 relative tolerance.
+        out += [value(T.PARAMETER_BOOL, False)]
         if spec.low is not None:
             out += [value(T.PARAMETER_DOUBLE, spec.low - max(1e-3, abs(spec.low) * 0.01)),
-                    value(T.PARAMETER_DOUBLE, spec.high + max(1.0, abs(spec.high)))]
+                    value(T.PARAMETER_DOUBLE, spec.high + max(1.0, abs(spec.high))),
+                    value(T.PARAMETER_INTEGER, math.floor(spec.low - max(1.0, abs(spec.low)))),
+                    value(T.PARAMETER_INTEGER, math.ceil(spec.high + max(1.0, abs(spec.high))))]
     elif isinstance(default, str):
         out = [v for v in out if v.type != T.PARAMETER_STRING]
         out += [value(T.PARAMETER_INTEGER, 3), value(T.PARAMETER_DOUBLE, math.nan), value(T.PARAMETER_BOOL, True)]
