@@ -14,7 +14,10 @@ How a goal ends (FlyRoll result ``reason``):
 
 - "reached" (succeeded): |target - roll| <= tolerance and |roll rate| <= ``rate_tolerance``, measured on a fresh
   ``roll_state`` before each cycle (a goal already reached at the start flies nothing), and the body, coasting on at
-  that rate, still within the tolerance ``hold_time`` later as the controller's model predicts. The roll is read
+  that rate, still within the tolerance ``hold_time`` later as the controller's model predicts; and then measured:
+  every reading of every ``roll_state`` over ``hold_time`` of rig time within the tolerance (by its uncertainty), the
+  last passing this check again (:func:`rollflap_ros.control.goal.hold_check`). A reading outside means not reached:
+  the goal flies on (within max_strokes). The roll is read
   from a least-squares line through the last ``ROLL_WINDOW`` (0.05 s) of samples, at the newest one; the error must
   be inside the tolerance by ``REACHED_SIGMAS`` (3) standard errors of that reading (and of a relative goal's
   origin), so that encoder noise at the tolerance's edge is not taken for a reached goal. A noise-free rig has no
@@ -29,7 +32,21 @@ How a goal ends (FlyRoll result ``reason``):
   ``model.kinematics.STROKE_DURATION_RANGE``). A finite target of any size is well-formed (it flies max_strokes).
 - anything else that stops it (aborted): no ``roll_state`` within ``roll_state_timeout``, no planner or no answer
   within ``planner_timeout``, a cycle the model cannot plan, no StrokeResult within ``result_timeout``, a stroke whose
-  status is not "flown" (its status and reason), the node shutting down.
+  status is not "flown" (its status and reason), more than one publisher on ``roll_state`` (also a WARN on
+  /diagnostics), a roll reading that is not finite, the node shutting down. A result's roll and error are finite or
+  NaN.
+
+Never hung, never fooled. Every wait ends by its timeout, a cancel (or a newer goal) or shutdown: a wait for a
+``roll_state`` stamped at or after an instant also ends, while states keep coming, after
+:func:`~rollflap_ros.control.timing.wait_limit` (``roll_state_timeout`` plus the rig time still to come at half real
+time); a cancel ends every wait in which no stroke is in the air. A StrokeResult counts only if
+:func:`~rollflap_ros.control.timing.result_problem` finds nothing wrong: the id of the stroke in the air, stamped
+between the rig time of the profile's publication and ``RESULT_STAMP_MARGIN`` after the newest ``roll_state`` (the
+sim stamps it with its physics time, the driver with its clock now); any other is counted (``results_ignored``) and
+ignored, and the wait for the real one goes on within ``result_timeout``. The action's goal, cancel and result
+services are reliable and KEEP_ALL (the default keeps the last 10 requests not yet taken and drops the rest: a burst
+of 200 goals went 178 unanswered); the server holds :data:`MAX_GOALS_HELD` goals and rejects any beyond them at
+once (``goals_rejected``).
 
 Command ids: the controller's profiles carry ids ``COMMAND_ID_BASE + n`` (n counts this process's cycles, modulo
 2**30), clear of the small ids people and scripts use on ``roll_command``; a StrokeResult is matched by its id. Two
@@ -75,8 +92,9 @@ from rclpy.validate_node_name import validate_node_name
 from rollflap_ros.action import FlyRoll
 from rollflap_ros.control.adaptation import OnlineIdentification
 from rollflap_ros.control.cycle import coast, plan_cycle
-from rollflap_ros.control.goal import MAX_STROKES_RANGE, TOLERANCE_RANGE, GoalSettings, goal_settings, reached
-from rollflap_ros.control.timing import CYCLE_MARGIN, CycleTiming, roll_line
+from rollflap_ros.control.goal import (MAX_STROKES_RANGE, TOLERANCE_RANGE, GoalSettings, goal_settings, hold_check,
+                                       reached)
+from rollflap_ros.control.timing import CYCLE_MARGIN, CycleTiming, result_problem, roll_line, wait_limit
 from rollflap_ros.domain.outcome import FLOWN
 from rollflap_ros.messages import ANSWER_QOS, PLAN_SERVICE_QOS, RELIABLE_QOS, cycle_profile, plan_from_profile
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
@@ -93,8 +111,8 @@ CONTROLLER_PARAMS = tuple(spec for spec in MODEL_PARAMS if spec.name in ESTIMATE
     ParamSpec("tolerance", math.radians(0.5), "a goal's tolerance on abs(target - roll) when it gives 0", "rad",
               *TOLERANCE_RANGE),
     ParamSpec("rate_tolerance", 0.005, "a goal is reached only with abs(roll rate) at most this", "rad/s", 1e-6, 10.0),
-    ParamSpec("hold_time", 1.0, "a goal is reached only if the model has the coasting body still within the "
-              "tolerance this long later", "s", 0.0, 60.0),
+    ParamSpec("hold_time", 1.0, "a goal is reached only if the measured roll stays within the tolerance this long "
+              "(rig time), as the model predicts for the coasting body", "s", 0.0, 60.0),
     ParamSpec("max_strokes", 10, "a goal's most strokes when it gives 0", "", *MAX_STROKES_RANGE),
     ParamSpec("return_duration", 0.3, "the longer wing's return stroke duration", "s", *STROKE_DURATION_RANGE),
     ParamSpec("result_timeout", 10.0, "longest wait for a stroke's StrokeResult after its profile", "s", 0.1, 600.0),
@@ -126,6 +144,8 @@ REACHED_SIGMAS = 3.0
 RETRY_PAUSE = 0.05
 # Poll period of the goal thread's waits [s]: how soon it notices a cancel, a newer goal or the node's exit.
 POLL = 0.02
+# How often a goal holding still asks the graph how many nodes publish roll_state [s] (and before every cycle).
+SOURCES_CHECK = 0.1
 # Plans of one cycle that may miss their start time before the last one flies late.
 PLAN_ATTEMPTS = 3
 # Changes of the estimates smaller than these (relative for C* and U, absolute for I*) are not loaded into the
@@ -135,6 +155,13 @@ PLAN_ATTEMPTS = 3
 RELOAD_RELATIVE, RELOAD_I_STAR = 0.02, 0.01
 # Worker threads: a flying goal, a goal waiting for it, the subscriptions, service answers and the action server.
 EXECUTOR_THREADS = 8
+# Goals the server holds at once (accepted, without a result yet): the one flying and a few waiting for it, each of
+# which a newer one preempts within POLL. A goal beyond them is rejected at once (``goals_rejected``): every request
+# is answered, and waiting goals never take all of EXECUTOR_THREADS.
+MAX_GOALS_HELD = 4
+# The action's goal, cancel and result services: reliable and KEEP_ALL, so that a burst of requests is queued, not
+# overwritten (the default, keep-last 10, drops all but the last 10 requests not yet taken).
+ACTION_SERVICE_QOS = RELIABLE_QOS
 
 REACHED = "reached"
 MAX_STROKES = "max_strokes reached"
@@ -215,6 +242,8 @@ class ControllerNode(Node):
         self._samples: deque[_Sample] = deque(maxlen=MAX_SAMPLES)
         self._seq = 0
         self._results: OrderedDict[int, tuple[StrokeResult, int]] = OrderedDict()  # id -> (result, states seen)
+        self._expected: tuple[int, float] | None = None  # the stroke in the air: (command id, rig time published)
+        self._held = 0  # goals accepted and without a result yet
         self._cycles = 0
         self._newest = None          # the goal handle accepted last: every older goal ends at its next check
         self._flying = threading.Lock()  # held by the goal that flies
@@ -226,13 +255,15 @@ class ControllerNode(Node):
         self._estimator = self._new_estimator(self._values)
         self._counts = dict.fromkeys(("goals_accepted", "goals_succeeded", "goals_aborted", "goals_canceled",
                                       "goals_preempted", "goals_malformed", "strokes_flown", "planner_updates",
-                                      "planner_updates_refused", "internal_errors"), 0)
+                                      "planner_updates_refused", "internal_errors", "goals_rejected",
+                                      "results_ignored"), 0)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
         group = ReentrantCallbackGroup()
         self._profiles = self.create_publisher(DownstrokeProfile, "downstroke_profile", ANSWER_QOS)
-        self._state_reader = _StateReader(topic=self.resolve_topic_name("roll_state"), callback=self._on_roll_state,
+        self._state_topic = self.resolve_topic_name("roll_state")
+        self._state_reader = _StateReader(topic=self._state_topic, callback=self._on_roll_state,
                                           context=self.context)
         self.create_subscription(StrokeResult, "stroke_result", self._on_result, RELIABLE_QOS, callback_group=group)
         self._plan_client = self.create_client(PlanRoll, "plan_roll", qos_profile=PLAN_SERVICE_QOS,
@@ -240,9 +271,11 @@ class ControllerNode(Node):
         self._set_client = self.create_client(SetParameters, f"{planner}/set_parameters", callback_group=group)
         self._get_client = self.create_client(GetParameters, f"{planner}/get_parameters", callback_group=group)
         self._action = ActionServer(self, FlyRoll, "fly_roll", execute_callback=self._execute,
-                                    goal_callback=lambda goal: GoalResponse.ACCEPT,
-                                    handle_accepted_callback=self._on_accepted,
-                                    cancel_callback=lambda request: CancelResponse.ACCEPT, callback_group=group)
+                                    goal_callback=self._on_goal, handle_accepted_callback=self._on_accepted,
+                                    cancel_callback=lambda request: CancelResponse.ACCEPT, callback_group=group,
+                                    goal_service_qos_profile=ACTION_SERVICE_QOS,
+                                    cancel_service_qos_profile=ACTION_SERVICE_QOS,
+                                    result_service_qos_profile=ACTION_SERVICE_QOS)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_timer(DIAGNOSTICS_PERIOD, self._publish_diagnostics, callback_group=group)
         e = self._estimator.estimates
@@ -278,13 +311,33 @@ class ControllerNode(Node):
     def _on_result(self, msg: StrokeResult) -> None:
         if msg.command_id < COMMAND_ID_BASE:
             return  # a stroke somebody else commanded
+        stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         with self._cond:
-            self._results[msg.command_id] = (msg, self._seq)
-            while len(self._results) > 100:  # answers nobody waits for any more
-                self._results.popitem(last=False)
-            self._cond.notify_all()
+            expected_id, published = self._expected if self._expected is not None else (None, math.nan)
+            newest = self._samples[-1].t if self._samples else math.nan
+            problem = result_problem(command_id=msg.command_id, stamp=stamp, expected_id=expected_id,
+                                     published=published, newest=newest)
+            if problem:
+                self._counts["results_ignored"] += 1
+            else:
+                self._results[msg.command_id] = (msg, self._seq)
+                self._expected = None  # one result per stroke
+                while len(self._results) > 100:  # answers nobody waits for any more
+                    self._results.popitem(last=False)
+                self._cond.notify_all()
+        if problem:
+            self.get_logger().warning(f"StrokeResult ignored ({msg.status}): {problem}", throttle_duration_sec=1.0)
 
     # --- the action
+    def _on_goal(self, goal) -> GoalResponse:
+        """Accept a goal while the server holds fewer than :data:`MAX_GOALS_HELD`; reject it at once otherwise."""
+        with self._cond:
+            if self._held >= MAX_GOALS_HELD:
+                self._counts["goals_rejected"] += 1
+                return GoalResponse.REJECT
+            self._held += 1  # given back when the goal ends (_execute)
+            return GoalResponse.ACCEPT
+
     def _on_accepted(self, goal_handle) -> None:
         with self._cond:
             self._counts["goals_accepted"] += 1
@@ -315,6 +368,7 @@ class ControllerNode(Node):
         finally:
             with self._cond:
                 self._accepted_roll.pop(bytes(goal_handle.goal_id.uuid), None)
+                self._held -= 1
 
     def _why_stop(self, goal_handle) -> str:
         """Why the goal must end before its next stroke ("" if it may fly on)."""
@@ -345,14 +399,19 @@ class ControllerNode(Node):
             target += origin.roll
             origin_stderr = origin.roll_stderr
         self._loaded = {}  # someone may have changed the planner since the last goal: tell it again
+        stop = lambda: self._why_stop(goal_handle)  # noqa: E731
         while True:
-            sample = self._now(values)
+            sample = self._now(values, interrupt=stop)
             error = target - sample.roll
             state.update(roll=sample.roll, error=error)
             uncertainty = REACHED_SIGMAS * math.hypot(sample.roll_stderr, origin_stderr)
             if self._holds(error=error, roll_rate=sample.roll_rate, goal=goal, values=values,
                            uncertainty=uncertainty):
-                return self._end(goal_handle, state, REACHED)
+                ending = self._hold(start=sample, target=target, goal=goal, values=values,
+                                    origin_stderr=origin_stderr, state=state, stop=stop)
+                if ending:
+                    return self._end(goal_handle, state, ending)
+                # the measured roll left the tolerance: not reached, fly on
             why = self._why_stop(goal_handle)
             if why:
                 return self._end(goal_handle, state, why)
@@ -377,14 +436,85 @@ class ControllerNode(Node):
         return reached(goal=goal, error=error, roll_rate=roll_rate, rate_tolerance=values["rate_tolerance"],
                        hold_time=values["hold_time"], params=params, uncertainty=uncertainty)
 
-    def _now(self, values: dict) -> _Sample:
-        """The body as it is now: the reading (:meth:`_reading`) at a roll_state that arrived after this call."""
-        sample = self._wait_sample(after=self._seq_now(), not_before=None, timeout=values["roll_state_timeout"])
+    def _hold(self, *, start: _Sample, target: float, goal: GoalSettings, values: dict, origin_stderr: float,
+              state: dict, stop: Callable[[], str]) -> str:
+        """Watch the measured roll for ``hold_time`` [s of rig time] from ``start``, a reading at which the goal looks
+        reached (:func:`~rollflap_ros.control.goal.reached`).
+
+        Every reading (:meth:`_reading`) of every roll_state over the hold must be within the tolerance by its
+        uncertainty (:func:`~rollflap_ros.control.goal.hold_check`), and the last one must pass ``reached`` again
+        (so that the body, coasting on, stays within the tolerance for a client that reads roll_state after the
+        result). Returns REACHED (``state`` set from the last reading), "" when a reading left the tolerance (the
+        goal flies on), or why the goal must end (a cancel, a newer goal, shutdown; no stroke is in the air).
+        """
+        hold_time = values["hold_time"]
+        times, errors, margins = [start.t], [target - start.roll], [
+            REACHED_SIGMAS * math.hypot(start.roll_stderr, origin_stderr)]
+        after, last = start.seq, start
+        deadline = time.monotonic() + wait_limit(timeout=values["roll_state_timeout"], not_before=start.t + hold_time,
+                                                 newest=start.t)
+        began = checked = time.monotonic()
+        while True:
+            if self._wait_sample(after=after, not_before=None, timeout=values["roll_state_timeout"],
+                                 interrupt=stop) is None:
+                return stop()
+            if time.monotonic() - checked >= SOURCES_CHECK:
+                self._check_sources()
+                checked = time.monotonic()
+            with self._cond:
+                new = []
+                for s in reversed(self._samples):
+                    if s.seq <= after:
+                        break
+                    new.append(s)
+                readings = [self._reading(s) for s in reversed(new)]
+            after = new[0].seq
+            for reading in readings:
+                times.append(reading.t)
+                errors.append(target - reading.roll)
+                margins.append(REACHED_SIGMAS * math.hypot(reading.roll_stderr, origin_stderr))
+            last = readings[-1]
+            hold = hold_check(t=np.array(times), error=np.array(errors), uncertainty=np.array(margins),
+                              tolerance=goal.tolerance, hold_time=hold_time)
+            if hold.left:
+                self.get_logger().info(f"not reached: the roll left the tolerance {hold.span:.3f} s into the hold "
+                                       f"(error {math.degrees(errors[-1]):+.3f} deg); flying on")
+                return ""
+            if hold.done:
+                break
+            if time.monotonic() > deadline:
+                raise _GoalEnded(f"roll_state did not cover the hold of {hold_time:g} s within "
+                                 f"{deadline - began:.3g} s (stamps from {start.t:.3f} s to {last.t:.3f} s)")
+        state.update(roll=last.roll, error=target - last.roll)
+        if not (math.isfinite(last.roll_rate) and self._holds(
+                error=target - last.roll, roll_rate=last.roll_rate, goal=goal, values=values, uncertainty=margins[-1])):
+            self.get_logger().info(f"not reached: after the hold, roll rate {last.roll_rate:+.4f} rad/s would take the "
+                                   f"body out of the tolerance; flying on")
+            return ""
+        return REACHED
+
+    def _check_sources(self) -> None:
+        """End the goal if more than one node publishes roll_state (another rig, a spoofer): whose roll is it?"""
+        count = self.count_publishers(self._state_topic)
+        if count > 1:
+            raise _GoalEnded(f"{count} publishers on {self._state_topic}: the roll is not one rig's measurement")
+
+    def _now(self, values: dict, *, interrupt: Callable[[], str] | None = None) -> _Sample:
+        """The body as it is now: the reading (:meth:`_reading`) at a roll_state that arrived after this call.
+        ``interrupt()`` giving a reason ends the goal with it (call only when no stroke is in the air)."""
+        self._check_sources()
+        sample = self._wait_sample(after=self._seq_now(), not_before=None, timeout=values["roll_state_timeout"],
+                                   interrupt=interrupt)
+        if sample is None:
+            raise _GoalEnded(interrupt())
+        self._check_sources()
         if not math.isfinite(sample.roll):
             raise _GoalEnded(f"roll_state carries no finite roll ({sample.roll!r}): the controller needs the body's "
                              f"roll (a rig with a roll encoder)")
         with self._cond:
             reading = self._reading(sample)
+        if not math.isfinite(reading.roll):
+            raise _GoalEnded(f"the roll read from the recent roll_states is not finite ({reading.roll!r})")
         if not math.isfinite(reading.roll_rate):
             raise _GoalEnded("roll_state carries no finite roll_rate and too few recent states to estimate one")
         return reading
@@ -440,7 +570,7 @@ class ControllerNode(Node):
             if attempt and stop():
                 raise _GoalEnded(stop())
             started = time.monotonic()
-            sample = self._now(values)
+            sample = self._now(values, interrupt=stop)
             lead = self._timing.lead
             coasted, start_rate = coast(params=params, stroke_duration=goal.stroke_duration,
                                         roll_rate=sample.roll_rate, duration=lead)
@@ -474,26 +604,32 @@ class ControllerNode(Node):
         profile.header.stamp = self.get_clock().now().to_msg()
         with self._cond:
             published = self._samples[-1].t  # rig time of the publication
+            self._expected = (command_id, published)  # the only StrokeResult that counts from now on
         try:
             self._profiles.publish(profile)
         except Exception as error:  # noqa: BLE001 - a KEEP_ALL reader that takes nothing: the write timed out
             raise _GoalEnded(f"the profile could not be published: {error}") from None
-        result, seq = self._wait_result(command_id, timeout=values["result_timeout"])
+        try:
+            result, seq = self._wait_result(command_id, timeout=values["result_timeout"])
+        finally:
+            with self._cond:
+                self._expected = None
         if result.status != FLOWN:
             raise _GoalEnded(f"stroke {result.status}: {result.reason}")
         with self._cond:
             self._counts["strokes_flown"] += 1
-        result_stamp = result.header.stamp.sec + 1e-9 * result.header.stamp.nanosec
-        fresh = self._wait_sample(after=seq, not_before=result_stamp + CYCLE_MARGIN if result_stamp else None,
+        result_stamp = result.header.stamp.sec + 1e-9 * result.header.stamp.nanosec  # checked: _on_result
+        fresh = self._wait_sample(after=seq, not_before=result_stamp + CYCLE_MARGIN,
                                   timeout=values["roll_state_timeout"])
         flown = time.monotonic()
+        self._check_sources()  # before the fit: a second source's states must not teach the estimates
         with self._cond:
             flight = np.array([(s.t, s.wing_right, s.wing_left) for s in self._samples
                                if published <= s.t <= fresh.t]).reshape(-1, 3)
         begin = self._timing.flown(published=published, t=flight[:, 0], wing_right=flight[:, 1],
                                    wing_left=flight[:, 2])
         with self._cond:
-            window = [s for s in self._samples if begin <= s.t <= fresh.t]
+            window = [s for s in self._samples if begin <= s.t <= fresh.t and math.isfinite(s.roll)]
         if len(window) >= 2:
             columns = np.array([(s.t, s.roll, s.wing_right, s.wing_left, s.roll_rate) for s in window])
             try:
@@ -540,8 +676,8 @@ class ControllerNode(Node):
             self.get_logger().warning(f"goal state not set: {error!r}")
         if not success:
             self.get_logger().info(f"goal ended after {state['strokes']} strokes: {reason}")
-        return FlyRoll.Result(success=success, roll=float(state["roll"]), error=float(state["error"]),
-                              strokes=int(state["strokes"]), reason=reason)
+        roll, error = (float(state[key]) if math.isfinite(state[key]) else math.nan for key in ("roll", "error"))
+        return FlyRoll.Result(success=success, roll=roll, error=error, strokes=int(state["strokes"]), reason=reason)
 
     # --- waiting (the goal's thread; the executor's other threads deliver what it waits for)
     def _seq_now(self) -> int:
@@ -552,10 +688,14 @@ class ControllerNode(Node):
                      interrupt: Callable[[], str] | None = None) -> _Sample | None:
         """The first roll_state that arrived after arrival number ``after`` and is stamped at or after
         ``not_before`` [s of rig time] (None: any stamp): a state the rig measured after the event ``after`` marks.
-        Gives up when no roll_state at all arrives for ``timeout`` [s], or (returning None) when ``interrupt()``
-        gives a reason."""
+
+        Gives up (``_GoalEnded``) when no roll_state at all arrives for ``timeout`` [s], or when none of those that
+        keep arriving reaches ``not_before`` within :func:`~rollflap_ros.control.timing.wait_limit` (``timeout`` plus
+        the rig time still to come at half real time); returns None when ``interrupt()`` gives a reason."""
         with self._cond:
             seen, heard = self._seq, time.monotonic()
+            newest = self._samples[-1].t if self._samples else None
+            deadline = heard + wait_limit(timeout=timeout, not_before=not_before, newest=newest)
             while True:
                 newer = []
                 for s in reversed(self._samples):  # the buffer is in arrival order
@@ -571,8 +711,13 @@ class ControllerNode(Node):
                     raise _GoalEnded(SHUTTING_DOWN)
                 if interrupt is not None and interrupt():
                     return None
-                if time.monotonic() - heard > timeout:
+                now = time.monotonic()
+                if now - heard > timeout:
                     raise _GoalEnded(f"no roll_state for {timeout:g} s (is the rig publishing roll_state?)")
+                if now > deadline:
+                    latest = self._samples[-1].t if self._samples else math.nan
+                    raise _GoalEnded(f"no roll_state stamped at or after {not_before:.3f} s within "
+                                     f"{deadline - heard:.3g} s (the newest is stamped {latest:.3f} s)")
                 self._cond.wait(POLL)
 
     def _wait_result(self, command_id: int, *, timeout: float) -> tuple[StrokeResult, int]:
@@ -660,9 +805,14 @@ class ControllerNode(Node):
             problems.append(f"{counts['internal_errors']} internal errors")
         if counts["planner_updates_refused"]:
             problems.append(f"the planner refused the estimates {counts['planner_updates_refused']} times")
+        sources = self.count_publishers(self._state_topic)
+        if sources > 1:
+            problems.append(f"{sources} publishers on {self._state_topic} (one rig expected): goals abort")
+        if counts["results_ignored"]:
+            problems.append(f"{counts['results_ignored']} StrokeResults ignored (not the stroke in the air)")
         level = (DiagnosticStatus.ERROR if counts["internal_errors"] else DiagnosticStatus.WARN if problems
                  else DiagnosticStatus.OK)
-        values = [*counts.items(), ("goal_active", flying), ("c_star_estimate", estimates.c_star),
+        values = [*counts.items(), ("goal_active", flying), ("roll_state_publishers", sources), ("c_star_estimate", estimates.c_star),
                   ("i_star_estimate", estimates.i_star), ("u_star_estimate", estimates.u_star),
                   ("cycles_left_out", rejected), ("estimates_note", note), ("adapt", self._values["adapt"])]
         status = DiagnosticStatus(level=level, name=DIAGNOSTICS_NAME, hardware_id="roll_controller",

@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from rollflap_ros.control.cycle import coast
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import ModelParams
@@ -69,3 +71,60 @@ def reached(*, goal: GoalSettings, error: float, roll_rate: float, rate_toleranc
         return False
     drift, _ = coast(params=params, stroke_duration=goal.stroke_duration, roll_rate=roll_rate, duration=hold_time)
     return abs(error - drift) <= margin
+
+
+@dataclass(frozen=True)
+class Hold:
+    """What the measured readings over a goal's hold say (:func:`hold_check`).
+
+    Attributes
+    ----------
+    left : bool
+        A reading left the tolerance (by its uncertainty): the goal is not reached.
+    done : bool
+        The readings span ``hold_time`` and none left the tolerance: the goal held.
+    worst : float
+        Largest abs(error) [rad] among the readings (NaN without any).
+    span : float
+        Rig time [s] the readings cover, from the first to the last.
+    """
+
+    left: bool
+    done: bool
+    worst: float
+    span: float
+
+
+def hold_check(*, t: np.ndarray, error: np.ndarray, uncertainty: np.ndarray, tolerance: float,
+               hold_time: float) -> Hold:
+    """Whether the measured roll stayed within the tolerance over the hold, from the readings so far.
+
+    Parameters
+    ----------
+    t : numpy.ndarray
+        Rig times [s] of the readings (roll_state stamps), the first at the instant the goal looked reached.
+    error : numpy.ndarray
+        Target minus the roll read at each of them [rad].
+    uncertainty : numpy.ndarray
+        How far each error itself may be off [rad] (a few standard errors of its reading): each must be within
+        ``tolerance`` by that much more, as for :func:`reached`.
+    tolerance : float
+        The goal's tolerance [rad].
+    hold_time : float
+        Rig time [s] the roll must stay within the tolerance.
+
+    Returns
+    -------
+    Hold
+        ``left`` as soon as one reading is outside (or not finite); ``done`` once the readings span ``hold_time``
+        with none outside; neither while the hold goes on.
+    """
+    t, error = np.asarray(t, dtype=float), np.asarray(error, dtype=float)
+    uncertainty = np.broadcast_to(np.asarray(uncertainty, dtype=float), error.shape)
+    if error.size == 0:
+        return Hold(left=False, done=False, worst=math.nan, span=0.0)
+    inside = np.isfinite(error) & (np.abs(error) <= tolerance - uncertainty)
+    worst = float(np.max(np.abs(error)))
+    span = float(t[-1] - t[0])
+    left = not bool(np.all(inside))
+    return Hold(left=left, done=not left and span >= hold_time, worst=worst, span=span)

@@ -109,3 +109,57 @@ def roll_line(*, t: np.ndarray, roll: np.ndarray, at: float, window: float) -> R
     variance = (float(residuals[0]) if residuals.size else 0.0) / (n - 2)
     stderr = math.sqrt(variance * (1.0 / n + dt.mean() ** 2 / float(spread @ spread)))
     return RollLine(roll=float(value), rate=float(rate), roll_stderr=stderr)
+
+
+# A StrokeResult may be stamped this much rig time [s] after the newest roll_state the controller has when it comes:
+# the rigs stamp it with their clock when they publish it (the sim its physics time, the driver its clock now), and
+# roll_state, on another topic and reader, may still be on its way.
+RESULT_STAMP_MARGIN = 1.0
+# Slowest pace of rig time against wall time [rig s / wall s] a wait allows for (a fast sim on a loaded machine
+# runs slower than real time): a wait for a roll_state stamped a gap ahead lasts at most gap / RIG_PACE wall seconds
+# more than its silence timeout.
+RIG_PACE = 0.5
+
+
+def result_problem(*, command_id: int, stamp: float, expected_id: int | None, published: float,
+                   newest: float) -> str:
+    """Why a StrokeResult does not fit the stroke the controller published ("" if it does).
+
+    Parameters
+    ----------
+    command_id : int
+        The result's command id.
+    stamp : float
+        Its header stamp [s of rig time].
+    expected_id : int or None
+        The id of the profile the controller published and waits for (None: it waits for none).
+    published : float
+        Rig time [s] at which that profile was published (the newest roll_state stamp then).
+    newest : float
+        The newest roll_state stamp [s] when the result came.
+
+    Returns
+    -------
+    str
+        "" for the result of the stroke in the air, stamped on the rig's clock between its publication and
+        :data:`RESULT_STAMP_MARGIN` after the newest roll_state; otherwise what is wrong with it.
+    """
+    if expected_id is None or command_id != expected_id:
+        return f"command {command_id} is not the stroke in the air ({expected_id})"
+    if not math.isfinite(stamp) or stamp < published:
+        return f"stamped {stamp:.3f} s, before its profile was published at {published:.3f} s of rig time"
+    if stamp > newest + RESULT_STAMP_MARGIN:
+        return (f"stamped {stamp:.3f} s, more than {RESULT_STAMP_MARGIN:g} s after the newest roll_state "
+                f"({newest:.3f} s)")
+    return ""
+
+
+def wait_limit(*, timeout: float, not_before: float | None, newest: float | None) -> float:
+    """Longest wall time [s] a wait for a roll_state stamped at or after ``not_before`` [s] may last.
+
+    ``timeout`` [s] (the longest silence allowed) plus the rig time still to come, ``not_before`` less the
+    ``newest`` stamp [s] when the wait begins, at the pace :data:`RIG_PACE`: so a rig that keeps publishing but
+    never reaches the stamp (or a stamp nothing will reach) cannot make the wait last for ever.
+    """
+    gap = 0.0 if not_before is None or newest is None else max(0.0, not_before - newest)
+    return timeout + gap / RIG_PACE

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from rollflap_ros.action import FlyRoll
@@ -79,3 +80,38 @@ def test_an_uncertain_reading_must_be_inside_the_tolerance_by_its_uncertainty_no
     assert reached(error=grows, hold_time=hold, **{**args, "uncertainty": 0.0})
     assert not reached(error=grows, hold_time=hold, **args)
     assert reached(error=math.copysign(GOAL.tolerance - abs(drift) - 1.5 * u, -rate), hold_time=hold, **args)
+
+
+def test_the_hold_holds_only_if_every_measured_reading_stays_within_the_tolerance_for_hold_time():
+    from rollflap_ros.control.goal import hold_check
+
+    tolerance, hold_time = math.radians(0.5), 1.0
+    t = np.arange(0.0, 1.0 + 1e-9, 0.002)  # 500 Hz readings over the hold, from the instant it looked reached
+    still = np.full(t.size, 0.2 * tolerance)
+    assert hold_check(t=t, error=still, uncertainty=0.0, tolerance=tolerance, hold_time=hold_time).done
+    # Not over yet: neither held nor left.
+    part = hold_check(t=t[:100], error=still[:100], uncertainty=0.0, tolerance=tolerance, hold_time=hold_time)
+    assert not part.done and not part.left and part.span == pytest.approx(0.198)
+    # A drift that the model did not predict takes the roll out of the tolerance 0.6 s in: not reached.
+    drift = 0.2 * tolerance + 1.3 * tolerance * t
+    out = hold_check(t=t, error=drift, uncertainty=0.0, tolerance=tolerance, hold_time=hold_time)
+    assert out.left and not out.done and out.worst == pytest.approx(1.5 * tolerance)
+    first_out = int(np.argmax(np.abs(drift) > tolerance))
+    assert 0.6 <= t[first_out] <= 0.65
+    assert hold_check(t=t[:first_out + 1], error=drift[:first_out + 1], uncertainty=0.0, tolerance=tolerance,
+                      hold_time=hold_time).left
+    assert not hold_check(t=t[:first_out], error=drift[:first_out], uncertainty=0.0, tolerance=tolerance,
+                          hold_time=hold_time).left
+    # Inside only by less than its uncertainty, or not a number: left.
+    near = np.full(t.size, 0.9 * tolerance)
+    assert hold_check(t=t, error=near, uncertainty=0.2 * tolerance, tolerance=tolerance, hold_time=hold_time).left
+    assert hold_check(t=t, error=-near, uncertainty=0.05 * tolerance, tolerance=tolerance, hold_time=hold_time).done
+    spoofed = still.copy()
+    spoofed[300] = -math.inf
+    assert hold_check(t=t, error=spoofed, uncertainty=0.0, tolerance=tolerance, hold_time=hold_time).left
+    spoofed[300] = math.nan
+    assert hold_check(t=t, error=spoofed, uncertainty=0.0, tolerance=tolerance, hold_time=hold_time).left
+    # A hold of 0 s: the reading the goal looked reached at is the hold.
+    assert hold_check(t=t[:1], error=still[:1], uncertainty=0.0, tolerance=tolerance, hold_time=0.0).done
+    empty = hold_check(t=[], error=[], uncertainty=[], tolerance=tolerance, hold_time=hold_time)
+    assert not empty.done and not empty.left

@@ -71,3 +71,30 @@ def test_a_roll_lines_standard_error_is_that_of_the_noise_at_the_lines_end():
     assert np.mean([d.roll_stderr for d in draws]) == pytest.approx(expected, rel=0.05)
     assert errors.std() < 0.5 * sigma  # a better reading than one sample
     assert np.mean([d.rate for d in draws]) == pytest.approx(0.01, abs=0.02)
+
+
+def test_a_stroke_result_counts_only_with_the_id_in_the_air_and_a_stamp_on_the_rigs_clock():
+    from rollflap_ros.control.timing import RESULT_STAMP_MARGIN, result_problem
+
+    ours = dict(command_id=0x40000007, expected_id=0x40000007, published=100.0)
+    assert result_problem(stamp=100.8, newest=100.8, **ours) == ""
+    assert result_problem(stamp=100.0, newest=100.7, **ours) == ""  # at the publication itself
+    assert result_problem(stamp=100.8 + RESULT_STAMP_MARGIN, newest=100.8, **ours) == ""  # states still on their way
+    assert "after the newest roll_state" in result_problem(stamp=2e9, newest=100.8, **ours)  # forged
+    assert "before its profile was published" in result_problem(stamp=99.9, newest=100.8, **ours)  # an old one
+    assert "before" in result_problem(stamp=0.0, newest=100.8, **ours)  # unstamped
+    assert "before" in result_problem(stamp=math.nan, newest=100.8, **ours)
+    assert "not the stroke in the air" in result_problem(
+        command_id=0x40000006, stamp=100.5, expected_id=0x40000007, published=100.0, newest=100.8)
+    assert "not the stroke in the air" in result_problem(
+        command_id=0x40000007, stamp=100.5, expected_id=None, published=math.nan, newest=100.8)
+
+
+def test_a_wait_for_a_stamp_lasts_its_silence_timeout_plus_the_rig_time_to_come_at_half_real_time():
+    from rollflap_ros.control.timing import RIG_PACE, wait_limit
+
+    assert wait_limit(timeout=2.0, not_before=None, newest=10.0) == 2.0
+    assert wait_limit(timeout=2.0, not_before=12.0, newest=None) == 2.0
+    assert wait_limit(timeout=2.0, not_before=9.0, newest=10.0) == 2.0  # already there
+    assert wait_limit(timeout=2.0, not_before=13.0, newest=10.0) == pytest.approx(2.0 + 3.0 / RIG_PACE)
+    assert math.isfinite(wait_limit(timeout=2.0, not_before=2e9 + 0.05, newest=10.0))  # ends, however long
