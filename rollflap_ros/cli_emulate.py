@@ -31,8 +31,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return parser
 
 
-def run(args: argparse.Namespace) -> None:
-    """Start the selected emulator's ``main()`` with the remaining arguments (blocks until Ctrl-C)."""
+def run(args: argparse.Namespace) -> int:
+    """Start the selected emulator's ``main()`` with the remaining arguments; it serves until SIGINT (Ctrl-C) or
+    SIGTERM, however many arrive, then removes its pty link and returns 0."""
+    from rollflap_ros.emulators.pty_device import stop_on_signals
+
+    stop_on_signals()  # before the emulator's imports: a signal that early still ends it cleanly
     extra = [a for a in args.emulator_args if a != "--"]
     importlib.import_module(_MODULES[args.backend]).main(extra)
     return 0

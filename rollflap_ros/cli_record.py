@@ -1,4 +1,4 @@
-"""``rollflap record --out FILE.mcap``: record the rig's topics and its nodes' parameters to an MCAP file.
+"""``rollflap record [--out FILE.mcap]``: record the rig's topics and its nodes' parameters to an MCAP file.
 
 The plain-machine equivalent of ``ros2 bag record -s mcap`` for this package (rosbag2 is not on PyPI), in the same
 file layout, so the file opens in Foxglove, PlotJuggler and ``ros2 bag info``. By default it records every topic of
@@ -6,14 +6,17 @@ the package in ``--namespace`` (``roll_command``, ``downstroke_profile``, ``roll
 ``stroke_result``, ``wing_commands``) and ``/diagnostics``, plus the parameters of each rollflap node there. It stops
 after ``--duration`` seconds, or on Ctrl-C or SIGTERM, writes out everything received, closes the file and prints
 the counts per topic and ``recorded N messages on K topics in S s to FILE`` (exit status 0; 1 if the file could not
-be written; 2 for bad arguments).
+be written; 2 for bad arguments). Without ``--out`` it writes a new file in the current folder named after the
+local date and time, ``rollflap_YYYY_MM_DD-HH_MM_SS.mcap`` (as ``ros2 bag record`` names its bags), never an
+existing one.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
-import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +31,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
     parser = subparsers.add_parser("record", help="record the rig's topics and parameters to an MCAP file",
                                    description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", required=True, metavar="FILE.mcap", help="the MCAP file to write")
+    parser.add_argument("--out", metavar="FILE.mcap",
+                        help="the MCAP file to write (default: a new rollflap_YYYY_MM_DD-HH_MM_SS.mcap in the current "
+                             "folder, named after the local date and time)")
     parser.add_argument("--topics", nargs="+", metavar="TOPIC",
                         help="topics to record, relative to --namespace or absolute (default: every topic of the "
                              "package and /diagnostics); other topics are recorded once a publisher appears")
@@ -42,21 +47,38 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     return parser
 
 
+def default_name(now: float | None = None, *, folder: str | os.PathLike[str] = ".") -> Path:
+    """A recording's name when ``--out`` is not given: ``rollflap_YYYY_MM_DD-HH_MM_SS.mcap`` (local time, as
+    ``ros2 bag record`` names a bag) in ``folder``, with ``_2``, ``_3``, ... before ``.mcap`` when that name is taken
+    (two recordings started in one second); never the name of something that exists, a link included."""
+    stamp = time.strftime("%Y_%m_%d-%H_%M_%S", time.localtime(now))
+    path = Path(folder) / f"rollflap_{stamp}.mcap"
+    count = 1
+    while os.path.lexists(path):
+        count += 1
+        path = Path(folder) / f"rollflap_{stamp}_{count}.mcap"
+    return path
+
+
 def _check(args: argparse.Namespace) -> Path:
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    if args.out is None:
+        # A new name is never an existing file: --overwrite has nothing to replace. The file is still created
+        # exclusively (create_file), so a name taken in the meantime is refused, not written through.
+        return check_output(path=default_name(), overwrite=False, what="the recording")
     return check_output(path=args.out, overwrite=args.overwrite, what="--out")
 
 
 def run(args: argparse.Namespace) -> int:
     """Record until ``--duration`` elapses or SIGINT/SIGTERM; print the counts; return the exit status."""
     out = _check(args)
-    stop = threading.Event()
+    # What stopped it, set by the signal handler: a plain list, no lock (a threading.Event's set() takes the event's
+    # lock, and a handler that runs while the main thread holds it inside Event.wait() deadlocks the process).
     reason: list[str] = []
 
     def request_stop(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
         reason.append(signal.Signals(signum).name)
-        stop.set()
         # Later signals (a second Ctrl-C, `ros2 launch` forwarding one) must not cut the file short.
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, signal.SIG_IGN)
@@ -75,16 +97,16 @@ def run(args: argparse.Namespace) -> int:
     rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
     try:
         recorder = Recorder(out=out, topics=args.topics, namespace=args.namespace, compression=args.compression,
-                            log=say, overwrite=args.overwrite)
+                            log=say, overwrite=args.overwrite and args.out is not None)
         recorder.start()
         deadline = args.duration
-        while not stop.is_set() and recorder.running:
+        while not reason and recorder.running:
             remaining = None if deadline is None else deadline - recorder.elapsed
             if remaining is not None and remaining <= 0:
                 reason.append("duration")
                 break
-            # Event.wait returns as soon as a signal handler sets it (handlers run in this, the main, thread).
-            stop.wait(0.1 if remaining is None else min(0.1, remaining))
+            # A signal's handler runs at once (in this, the main, thread); the loop sees it within 0.1 s.
+            time.sleep(0.1 if remaining is None else min(0.1, remaining))
         summary = recorder.stop(reason=reason[0] if reason else "shutdown")
     finally:
         rclpy.try_shutdown()

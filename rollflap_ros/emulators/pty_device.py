@@ -14,13 +14,14 @@ import errno
 import os
 import select
 import shutil
+import signal
 import tempfile
 import threading
 import time
 import tty
 from typing import Callable, Sequence
 
-__all__ = ["PtyDevice", "run_from_command_line"]
+__all__ = ["PtyDevice", "StopRequest", "run_from_command_line", "stop_on_signals"]
 
 
 class PtyDevice(abc.ABC):
@@ -177,24 +178,78 @@ class PtyDevice(abc.ABC):
         """Reset the device state on replug."""
 
 
+class StopRequest:
+    """Set by a signal handler, read by the main loop: a plain flag, no lock.
+
+    Not a ``threading.Event``: ``Event.set()`` takes the event's lock, and a handler that runs while the main thread
+    holds it (inside ``Event.wait()``, between waking up and returning) deadlocks the process for good.
+    """
+
+    def __init__(self) -> None:
+        self.signal_name = ""
+
+    def set(self, signal_name: str = "stop") -> None:
+        self.signal_name = self.signal_name or signal_name
+
+    def is_set(self) -> bool:
+        return bool(self.signal_name)
+
+
+def stop_on_signals() -> StopRequest:
+    """Make SIGINT and SIGTERM set the returned flag instead of ending the process (main thread only).
+
+    The first signal sets the flag; later ones (a terminal's Ctrl-C plus the SIGINT ``ros2 launch`` forwards, or a
+    SIGTERM after it) are ignored, so that nothing interrupts the wind-down that removes the pty link. Called again,
+    it returns the same flag (``rollflap emulate`` calls it before importing an emulator, whose ``main()`` calls it
+    once more).
+    """
+    global _STOP
+    if _STOP is not None:
+        return _STOP
+    stop = StopRequest()
+
+    def request_stop(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
+        stop.set(signal.Signals(signum).name)
+        # Ignored from now on, also while the interpreter finalises.
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, request_stop)
+    _STOP = stop
+    return stop
+
+
+_STOP: StopRequest | None = None
+
+
 def run_from_command_line(*, argv: Sequence[str] | None, description: str,
                           add_arguments: Callable[[argparse.ArgumentParser], None],
                           build: Callable[[argparse.Namespace], PtyDevice], argv_description: str) -> None:
     """An emulator's ``main()``: parse ``argv`` with the options ``add_arguments`` adds (``description`` is the
-    ``--help`` text), ``build`` the device from them and serve it until Ctrl-C, printing the path the host should
-    open."""
+    ``--help`` text), ``build`` the device from them and serve it until SIGINT (Ctrl-C) or SIGTERM, printing the
+    path the host should open.
+
+    A signal, once or several times, ends it cleanly: the pty is closed and its link removed, and it returns
+    normally (exit status 0), as the nodes do. In a thread other than the main one (no signal handlers there) it
+    serves until KeyboardInterrupt.
+    """
     parser = argparse.ArgumentParser(description=description)
     add_arguments(parser)
-    device = build(parser.parse_args(argv))
+    args = parser.parse_args(argv)
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    stop = stop_on_signals() if in_main_thread else StopRequest()
+    device = build(args)
     device.start()
-    print(f"{argv_description} serving on {device.port} (pty {device.pty_path}); Ctrl-C to stop", flush=True)
     try:
-        while True:
-            time.sleep(1.0)
+        print(f"{argv_description} serving on {device.port} (pty {device.pty_path}); Ctrl-C to stop", flush=True)
+        while not stop.is_set():
+            time.sleep(0.1)  # a signal's handler runs at once; the loop sees its flag within 0.1 s
     except KeyboardInterrupt:
         pass
     finally:
         device.stop()
+    print(f"{argv_description} stopped; {device.port} removed", flush=True)
 
 
 def common_arguments(parser: argparse.ArgumentParser) -> None:

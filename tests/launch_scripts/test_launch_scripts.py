@@ -1,7 +1,8 @@
 """Static checks of the launch files, parameter files and URDF (launch itself is not on PyPI; a distro runs them).
 
 They may import only launch / launch_ros API (plus ament_index_python, lifecycle_msgs and os, which launch files use
-on every distro); every executable, parameter file and URDF they name must be installed by the package.
+on every distro, and the package's own calibration loader, so that the planner gets the speed limit from the file the
+driver loads); every executable, parameter file and URDF they name must be installed by the package.
 """
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ LAUNCH = REPO / "launch_scripts"
 INSTALLED_SHARE = package_prefix() / "share" / "rollflap_ros" / "launch"
 INSTALLED_LIB = package_prefix() / "lib" / "rollflap_ros"
 ALLOWED_IMPORTS = {"launch", "launch_ros", "ament_index_python", "lifecycle_msgs", "os"}
+# Of the package itself, only the calibration loader (imported inside a function, when the launch runs).
+ALLOWED_PACKAGE_IMPORTS = {"rollflap_ros.hardware.calibration": {"load_calibration"}}
 # The launch and launch_ros names the launch files may use: each is in Jazzy (launch 3.4.3, launch_ros 0.26.6, read
 # in their jazzy-branch sources) and in Kilted. Anything newer (e.g. PathJoinSubstitution with nested lists, from
 # ros2/launch #838) fails on Jazzy, which the README promises.
@@ -28,8 +31,8 @@ JAZZY_API = {
     "launch.actions": {"DeclareLaunchArgument", "EmitEvent", "ExecuteProcess", "GroupAction", "IncludeLaunchDescription",
                        "LogInfo", "OpaqueFunction", "RegisterEventHandler", "TimerAction"},
     "launch.conditions": {"IfCondition", "UnlessCondition"},
-    "launch.event_handlers": {"OnProcessIO"},
-    "launch.events": {"matches_action"},
+    "launch.event_handlers": {"OnProcessExit", "OnProcessIO"},
+    "launch.events": {"Shutdown", "matches_action"},
     "launch.launch_description_sources": {"PythonLaunchDescriptionSource"},
     "launch.substitutions": {"EqualsSubstitution", "FindExecutable", "LaunchConfiguration", "NotEqualsSubstitution",
                              "NotSubstitution", "PathJoinSubstitution"},
@@ -56,6 +59,11 @@ def test_a_launch_file_uses_only_launch_api_and_names_only_installed_things(path
         else:
             continue
         for module in modules:
+            if module in ALLOWED_PACKAGE_IMPORTS:
+                assert isinstance(node, ast.ImportFrom), f"{path.name} imports {module}"
+                names = {alias.name for alias in node.names}
+                assert names <= ALLOWED_PACKAGE_IMPORTS[module], f"{path.name}: {names}"
+                continue
             assert module.split(".")[0] in ALLOWED_IMPORTS, f"{path.name} imports {module}"
             if isinstance(node, ast.ImportFrom) and module.split(".")[0] in ("launch", "launch_ros"):
                 names = {alias.name for alias in node.names}
