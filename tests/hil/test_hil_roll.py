@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
+from rollflap_ros.domain.limits import WING_MAX_SPEED
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.messages import cycle_profile, stroke_from_msg
 from rollflap_ros.model.params import ModelParams
@@ -34,6 +35,11 @@ ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # see the module docstring
 # s: a gap in a stroke's setpoint stream of three stream periods: the rig then flies a chord of the planned motion
 # (docs/measurements.md, "Stalled strokes").
 STALL = 0.006
+# The largest tracking error a device that plays every setpoint on time can show [rad]: its servos move in a line
+# from one due setpoint to the next, so a frame is at most one stream period's motion (at the rig's speed limit)
+# from the setpoint due at its instant, twice for the frame's own period. Comparing with the setpoint sent last, as
+# the driver once did, added the 20 ms playout delay's motion: 0.68-1.17 rad.
+TRACKING_BOUND = 2 * WING_MAX_SPEED / 500.0  # the driver's default stream_rate, 500 Hz
 ATTEMPTS = 10
 REAL_PORT = os.environ.get("ROLLFLAP_HIL_PORT", "")
 VARIANTS = ["emulated", pytest.param("real", marks=pytest.mark.skipif(
@@ -127,7 +133,7 @@ def stream_stall(rig, *, before: int, late_before: int) -> tuple[float, int]:
 
 def test_flown_roll_matches_the_profiles_prediction(hil):
     rig, driver = hil
-    errors, refown = [], 0
+    errors, tracking, refown = [], [], 0
     for command_id, roll_deg in enumerate((10.0, -20.0, 30.0), start=1):
         for attempt in range(ATTEMPTS):
             result, gap, late = fly(rig, driver, command_id * 10 + attempt, roll_deg)
@@ -142,9 +148,13 @@ def test_flown_roll_matches_the_profiles_prediction(hil):
         assert abs(result.flown_roll - result.predicted_roll) <= ABSOLUTE + RELATIVE * abs(result.predicted_roll), \
             (errors, gap, late)
         assert abs(result.final_roll_rate) < 0.2
+        tracking.append(result.max_wing_tracking_error)
+        if rig.emulator is not None:  # a real device's servos lag as they do
+            assert 0.0 < result.max_wing_tracking_error <= TRACKING_BOUND, (tracking, TRACKING_BOUND)
         assert driver.states.messages[-1].source == "hardware"
     print(f"\nHIL {rig.variant}: flown - predicted roll [deg] for 10, -20, 30 deg: "
-          + ", ".join(f"{e:+.3f}" for e in errors) + (f" ({refown} stroke(s) flown again)" if refown else ""))
+          + ", ".join(f"{e:+.3f}" for e in errors) + (f" ({refown} stroke(s) flown again)" if refown else "")
+          + "; max wing tracking error [rad]: " + ", ".join(f"{e:.3f}" for e in tracking))
 
 
 finite_or_not = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),
