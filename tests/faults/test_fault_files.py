@@ -33,6 +33,7 @@ import os
 import resource
 import signal
 import subprocess
+import sys
 import tempfile
 import time
 import traceback
@@ -59,7 +60,7 @@ GiB = 1 << 30
 MAX_MESSAGE = 500          # the longest refusal message accepted [characters]
 MAX_STDERR = 2000          # the longest stderr of a refused command (the message plus a warning or two)
 CALL_LIMIT = 20.0          # the longest one call may take before it is a hang [s]
-PYTHON = REPO / ".venv" / "bin" / "python"
+PYTHON = sys.executable  # the venv this suite runs in (Kilted's .venv, or .venv-jazzy)
 PLAN = parse_plan(data=H.VALID_PLAN, source="plan")
 OTHER_PLAN = parse_plan(data={**H.VALID_PLAN, "repeats": 3}, source="plan")
 FUZZ = dict(deadline=None, derandomize=True, database=None, phases=(Phase.explicit, Phase.generate),

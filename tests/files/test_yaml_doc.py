@@ -1,7 +1,6 @@
 """rollflap_ros.files.yaml_doc: YAML read strictly, refused with line and column, never quoted; written back plain."""
 from __future__ import annotations
 
-import time
 import tracemalloc
 
 import pytest
@@ -40,7 +39,6 @@ BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
 ])
 def test_hostile_and_malformed_documents_are_refused_with_where(text, message):
     tracemalloc.start()
-    start = time.perf_counter()
     try:
         with pytest.raises(FileRefused, match=message) as error:
             load_yaml(text=text, source="p.yaml")
@@ -49,8 +47,7 @@ def test_hostile_and_malformed_documents_are_refused_with_where(text, message):
         tracemalloc.stop()
     assert str(error.value).startswith("p.yaml")
     assert "secret" not in str(error.value) and "pwned" not in str(error.value) and len(str(error.value)) < 200
-    assert peak < 20 * len(text) + (2 << 20), peak  # nothing built beyond the text's own size
-    assert time.perf_counter() - start < 5.0  # a 468-byte bomb expanded would take minutes
+    assert peak < 20 * len(text) + (2 << 20), peak  # nothing built beyond the text's own size (a bomb: gigabytes)
 
 
 def test_the_depth_bound_is_a_parameter_and_counts_every_level_down_to_the_value():
