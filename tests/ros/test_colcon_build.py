@@ -20,7 +20,7 @@ from support import REPO
 pytestmark = [pytest.mark.build, pytest.mark.slow]
 
 VENV = Path(sys.prefix)
-_NOT_SOURCE = shutil.ignore_patterns(".venv", "build", "install", "log", ".git", "__pycache__", "*.pyc",
+_NOT_SOURCE = shutil.ignore_patterns(".venv", ".venv-*", "build", "install", "log", ".git", "__pycache__", "*.pyc",
                                      ".pytest_cache", ".hypothesis", "demo_output")
 
 
