@@ -107,11 +107,38 @@ def backend_from(values: dict) -> ServoBackend:
     return BACKEND_CLASSES[values["backend"]](**kwargs)
 
 
+def _refuse_unavailable_transitions(node: LifecycleNode) -> None:
+    """Answer a ``~/change_state`` request for a transition the current state does not have with success=False.
+
+    rclpy 9 (Kilted) does so itself; rclpy 7 (Jazzy) lets rcl's RCLError out of its own service callback, which ends
+    the node (e.g. ``configure`` sent by id while active). The request is checked against the current state's
+    transitions before rclpy's callback gets it; a request rclpy can carry out goes to it unchanged. The label is
+    rclpy's to check (both answer an unknown label with success=False).
+    """
+    service = getattr(node, "_service_change_state", None)  # rclpy's own ~/change_state service (rclpy 7 and 9)
+    if service is None:
+        return
+    rclpy_callback = service.callback
+
+    def on_change_state(request, response):
+        transition = request.transition
+        available = {description[0] for description in node._state_machine.available_transitions}
+        if not transition.label and transition.id not in available:
+            node.get_logger().error(f"transition {transition.id} refused: the current state "
+                                    f"{node._state_machine.current_state[1]} has none such")
+            response.success = False
+            return response
+        return rclpy_callback(request, response)
+
+    service.callback = on_change_state
+
+
 class DriverNode(LifecycleNode):
     """The ``driver`` node: parameters, topics, the e-stop service and timers around a :class:`SetpointStreamer`."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("driver", **kwargs)
+        _refuse_unavailable_transitions(self)
         # A bad value given at start-up must not kill the process: it is kept as a reason for configure to fail.
         self._param_problems: list[str] = []
         for spec in DRIVER_PARAMS:

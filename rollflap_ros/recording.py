@@ -503,7 +503,9 @@ class TopicCounts:
         Messages written to the file.
     missed
         Gaps in the publishers' DDS sequence numbers between the first and the last message received from each
-        publisher: messages published while recording that never reached the recorder.
+        publisher: messages published while recording that never reached the recorder. rclpy 7 (Jazzy) does not
+        tell the publisher of a message: there the numbers are counted per topic, and not for a topic that shows
+        more than one publisher (:meth:`Recorder._count_gap`).
     """
 
     topic: str
@@ -687,6 +689,9 @@ class Recorder:
         self._schemas: dict[str, int] = {}
         self._channels: dict[int, int] = {}       # slot -> channel id
         self._publisher_seq: dict[tuple[int, bytes], list[int]] = {}
+        # Without publisher gids (rclpy 7): the slots whose topic showed more than one publisher (see _count_gap).
+        self._without_gid = False
+        self._several_publishers: set[int] = set()
 
         self._node = rclpy.create_node("rollflap_recorder", namespace=self.namespace, context=self._context,
                                        start_parameter_services=False)
@@ -828,6 +833,10 @@ class Recorder:
     def _poll_graph(self) -> None:
         if self._pending:
             self._subscribe_discovered()
+        if self._without_gid:
+            for slot, counts in enumerate(self._slots):
+                if slot not in self._several_publishers and self._node.count_publishers(counts.topic) > 1:
+                    self._several_publishers.add(slot)
         self._poll_parameters()
 
     def _subscribe_discovered(self) -> None:
@@ -1058,13 +1067,30 @@ class Recorder:
         return schema_id
 
     def _count_gap(self, slot: int, info: dict, sequence: int | None) -> None:
-        gid = info.get("publisher_gid")
-        if sequence is None or not gid:
+        """Count the gaps in the sequence numbers of each publisher of a topic.
+
+        rclpy 9 (Kilted) gives each message's ``publisher_gid``; rclpy 7 (Jazzy) does not, and then the sequence
+        numbers are counted per topic (gid ``""`` in the metadata), which is right for a topic with one publisher, as
+        each of the package's topics has per rig. A topic that shows a second publisher without gids (in the graph,
+        :meth:`_poll_graph`, or by a sequence number that is not past the last) is no longer counted: two
+        publishers' numbers interleave, and a gap between them is none.
+        """
+        if sequence is None:
             return
-        key = (slot, bytes(gid.get("data", b"")))
+        gid = info.get("publisher_gid")
+        if gid:
+            key = (slot, bytes(gid.get("data", b"")))
+        else:
+            self._without_gid = True
+            if slot in self._several_publishers:
+                return
+            key = (slot, b"")
         entry = self._publisher_seq.get(key)
         if entry is None:
             self._publisher_seq[key] = [sequence, sequence, 1]  # first, last, received
+            return
+        if not gid and sequence <= entry[1]:
+            self._several_publishers.add(slot)
             return
         if sequence > entry[1] + 1:
             self._slots[slot].missed += sequence - entry[1] - 1
@@ -1081,8 +1107,10 @@ class Recorder:
         }
         publishers: dict[int, list[dict[str, Any]]] = {}
         for (slot, gid), (first, last, received) in self._publisher_seq.items():
-            publishers.setdefault(slot, []).append({"gid": gid.hex(), "first": first, "last": last,
-                                                    "received": received})
+            entry = {"gid": gid.hex(), "first": first, "last": last, "received": received}
+            if not gid and slot in self._several_publishers:
+                entry["several_publishers"] = True  # no gids (rclpy 7): gaps not counted from then on
+            publishers.setdefault(slot, []).append(entry)
         for slot, counts in enumerate(self._slots):
             data[f"received:{counts.topic}"] = str(counts.received)
             data[f"written:{counts.topic}"] = str(counts.written)

@@ -24,8 +24,9 @@ import pytest
 import yaml
 
 from rollflap_ros.harness.node_process import package_prefix
-from rollflap_ros.recording import (DEFAULT_TOPICS, PARAMETERS_PREFIX, RECORDING_METADATA, message_definition,
-                                    offered_qos_yaml, parameter_text, read_messages, read_parameters)
+from rollflap_ros.recording import (DEFAULT_TOPICS, PARAMETERS_PREFIX, RECORDING_METADATA, Recorder, TopicCounts,
+                                    message_definition, offered_qos_yaml, parameter_text, read_messages,
+                                    read_parameters)
 from support import installed_executable, spin_until
 
 ROLLFLAP = str(package_prefix() / "bin" / "rollflap")
@@ -249,6 +250,32 @@ def test_parameter_text():
     assert parameter_text([1.0, 2.5]) == "[1.0, 2.5]"
     assert parameter_text(["a", "b"]) == '["a", "b"]'
     assert float(parameter_text(math.nan)) != float(parameter_text(math.nan))  # nan reads back as nan
+
+
+def test_gaps_are_counted_per_publisher_or_per_topic_where_rclpy_gives_no_publisher_gid(tmp_path):
+    # rclpy 9 (Kilted) gives each message's publisher_gid, rclpy 7 (Jazzy) does not (issue 24.10): without it the
+    # sequence numbers are counted per topic, and not once a topic shows a second publisher.
+    recorder = Recorder(out=tmp_path / "r.mcap", topics=["a", "b", "c"])
+    recorder._slots = [TopicCounts(topic=t, type_name="std_msgs/msg/Empty") for t in ("/a", "/b", "/c")]
+    recorder._publisher_seq, recorder._without_gid, recorder._several_publishers = {}, False, set()
+
+    def gid(n: int) -> dict:
+        return {"data": bytes([n]) * 16}
+
+    for sequence, publisher in [(1, 1), (5, 2), (2, 1), (6, 2), (4, 1), (7, 2)]:  # two publishers, interleaved
+        recorder._count_gap(0, {"publisher_gid": gid(publisher)}, sequence)
+    assert recorder._slots[0].missed == 1 and not recorder._without_gid  # publisher 1 skipped 3
+    for sequence in (10, 11, 13, 14, None):
+        recorder._count_gap(1, {}, sequence)
+    assert recorder._slots[1].missed == 1 and recorder._without_gid
+    for sequence in (20, 21, 1, 2, 25, 3):  # a second publisher's numbers: not past the last
+        recorder._count_gap(2, {}, sequence)
+    assert recorder._slots[2].missed == 0 and recorder._several_publishers == {2}
+    metadata = recorder._recording_metadata()
+    assert [p["received"] for p in json.loads(metadata["publishers:/a"])] == [3, 3]
+    assert json.loads(metadata["publishers:/b"]) == [{"gid": "", "first": 10, "last": 14, "received": 4}]
+    (shared,) = json.loads(metadata["publishers:/c"])
+    assert shared["several_publishers"] is True and metadata["missed:/c"] == "0"
 
 
 def test_the_reader_imports_without_rclpy():
