@@ -39,9 +39,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <!-- rollflap record and its reader: the mcap Python packages come from pip (PyPI). rosdep's key
-       mcap-ros2-support is a pip key on every platform and pulls in `mcap` as its own dependency; rosdep has no key
-       for `mcap` alone and Debian no package of either. On Ubuntu 24.04 rosdep's pip installs need
-       PIP_BREAK_SYSTEM_PACKAGES=1 (or `pip install mcap mcap-ros2-support` into a venv). -->
+       mcap-ros2-support (rosdistro rosdep/python.yaml) is a pip key on every platform and pulls in `mcap` as its own
+       dependency; rosdistro has no key for `mcap` alone and no apt key for either (ros-jazzy-mcap-vendor is the C++
+       library). On Ubuntu 24.04 (PEP 668) rosdep installs pip keys only when pip may break system packages:
+       `PIP_BREAK_SYSTEM_PACKAGES=1 rosdep install ...` or /etc/pip.conf (README, Quickstart on a ROS 2 distro). -->
   <exec_depend>mcap-ros2-support</exec_depend>
 
   <test_depend>ament_cmake_pytest</test_depend>
