@@ -143,8 +143,13 @@ def accept_whole_numbers(node: Node) -> None:
         return
     _ACCEPTING.add(node)
 
+    # A weak reference: a callback that held the node would make a cycle, and a node whose constructor stopped at a
+    # bad start-up parameter would then live on until rclpy's shutdown destroyed it half-built (a traceback, exit 1).
+    node_ref = weakref.ref(node)
+
     def whole_numbers_as_doubles(parameters: list[Parameter]) -> list[Parameter]:
-        return [_as_double(node, parameter) for parameter in parameters]
+        owner = node_ref()
+        return parameters if owner is None else [_as_double(owner, parameter) for parameter in parameters]
 
     node.add_pre_set_parameters_callback(whole_numbers_as_doubles)
 

@@ -90,7 +90,10 @@ def test_device_watchdog_and_estop(rig):
     assert wait_until(lambda: backend.last_error is not None, step=backend.poll)
     assert backend.last_error.code == ErrorCode.ESTOPPED and len(emu.setpoint_log) == emu_log_len
     backend.clear_estop()  # a new HELLO clears the device's latch, and only this call the host's
-    assert not backend.estopped and backend.read_telemetry().status & Status.ARMED
+    assert not backend.estopped
+    # The telemetry read last may be a frame from before the HELLO (a loaded CI run read ESTOPPED | WATCHDOG there):
+    # the next frames say ARMED.
+    assert wait_until(lambda: backend.read_telemetry().status & Status.ARMED, step=backend.poll)
 
 
 class ManualClock:
