@@ -27,7 +27,7 @@ import yaml
 from rollflap_ros.cli import main
 from rollflap_ros.harness.node_process import package_prefix
 from rollflap_ros.recording import RECORDING_METADATA, read_messages, read_parameters
-from support import installed_executable, spin_until
+from support import installed_executable, spin_until, wait_for_match
 
 pytestmark = pytest.mark.ros
 ROLLFLAP = str(package_prefix() / "bin" / "rollflap")
@@ -62,7 +62,7 @@ def residual(document: dict) -> float:
     return sum(rates) / len(rates)
 
 
-def planner_reaches_the_rig(context) -> None:
+def planner_reaches_the_rig(context, namespace: str = "") -> None:
     """Probe commands until one is flown: a started or restarted planner's profiles reach the sim only once its
     publisher has matched the sim's reader (a reliable message published before that is lost, and the campaign
     records its trial as a timeout: CI runs lost the first trial so, once after a restart and once at the start).
@@ -72,15 +72,15 @@ def planner_reaches_the_rig(context) -> None:
     from rollflap_ros.messages import RELIABLE_QOS
     from rollflap_ros.msg import RollCommand, StrokeResult
 
-    node = rclpy.create_node("planner_probe", context=context)
+    node = rclpy.create_node("planner_probe", namespace=namespace or "/", context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     results: list = []
     try:
-        node.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
-        commands = node.create_publisher(RollCommand, "/roll_command", RELIABLE_QOS)
+        node.create_subscription(StrokeResult, "stroke_result", results.append, RELIABLE_QOS)
+        commands = node.create_publisher(RollCommand, "roll_command", RELIABLE_QOS)
         for attempt in range(10):
-            spin_until(node, lambda: commands.get_subscription_count() > 0, timeout=2.0, executor=executor)
+            wait_for_match(node, commands, timeout=2.0)  # a planner just restarted: retried
             commands.publish(RollCommand(id=900 + attempt, roll_angle=math.radians(5.0), stroke_duration=0.1))
             if spin_until(node, lambda: any(r.command_id == 900 + attempt for r in results), timeout=2.0,
                           executor=executor):
@@ -148,7 +148,8 @@ def _rows(path: Path) -> list[dict]:
     return list(csv.DictReader(path.open())) if path.exists() else []
 
 
-def test_ctrl_c_keeps_what_was_flown_and_resume_finishes_without_repeating(start_process, tmp_path, capsys):
+def test_ctrl_c_keeps_what_was_flown_and_resume_finishes_without_repeating(ros_context, start_process, tmp_path,
+                                                                           capsys):
     """A real SIGINT to the campaign process mid-plan (rig and campaign in /rig_c, by --ros-args): exit 130, a valid
     recording, every flown trial kept; --resume flies exactly the rest, into a second recording."""
     remap = ["-r", "__ns:=/rig_c"]
@@ -156,11 +157,13 @@ def test_ctrl_c_keeps_what_was_flown_and_resume_finishes_without_repeating(start
     path = tmp_path / "plan.yaml"
     path.write_text(yaml.safe_dump(plan))
     out = tmp_path / "interrupted"
-    # All three start at once (the campaign waits for the rig and the planner): one start-up time, not three.
-    args = [ROLLFLAP, "campaign", str(path), "--out", str(out), "--wait", "90", "--ros-args", *remap]
-    run = start_process(args, name="campaign")
+    # The planner's profiles reach the sim once its publisher has matched the sim's reader, which the campaign
+    # cannot see (a loaded CI run recorded the first trial as a timeout, started with both): probed first.
     start_process([installed_executable("planner_node"), "--ros-args", *remap], name="planner")
     start_process([installed_executable("sim_node"), "--ros-args", "-p", "time_mode:=fast", *remap], name="sim")
+    planner_reaches_the_rig(ros_context, namespace="/rig_c")
+    args = [ROLLFLAP, "campaign", str(path), "--out", str(out), "--wait", "90", "--ros-args", *remap]
+    run = start_process(args, name="campaign")
     deadline = time.monotonic() + 120.0
     while len(_rows(out / "trials.csv")) < 3 and time.monotonic() < deadline:
         assert run.proc.poll() is None, run.output()

@@ -14,7 +14,7 @@ from std_srvs.srv import Trigger
 
 from rollflap_ros.msg import DownstrokeProfile, RollCommand, StrokeResult
 from rollflap_ros.srv import PlanRoll
-from support import REPO, Collector, installed_executable, spin_until
+from support import REPO, Collector, installed_executable, spin_until, wait_for_match
 
 pytestmark = pytest.mark.ros
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -49,8 +49,8 @@ def test_two_rigs_in_two_namespaces_answer_and_fly_only_their_own_commands(ros_c
         assert name not in topics, name
 
     for ns in RIGS:
-        assert spin_until(node, lambda: commands[ns].get_subscription_count() > 0
-                          and node.count_subscribers(f"{ns}/downstroke_profile") >= 2, timeout=30.0,
+        assert wait_for_match(node, commands[ns], subscriber=f"{ns}/planner", timeout=30.0)
+        assert spin_until(node, lambda: node.count_subscribers(f"{ns}/downstroke_profile") >= 2, timeout=30.0,
                           executor=executor)
     # The sim must have discovered its planner before the first answer goes out: warm each rig up until it flies.
     for ns, roll in zip(RIGS, (0.2, -0.3)):

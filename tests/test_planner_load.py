@@ -56,7 +56,7 @@ def rig(ros_context, start_process):
     from rollflap_ros.messages import ANSWER_QOS, PLAN_SERVICE_QOS
     from rollflap_ros.msg import DownstrokeProfile
     from rollflap_ros.srv import PlanRoll
-    from support import Collector, installed_executable, spin_until
+    from support import Collector, installed_executable, spin_until, wait_for_match
 
     class Rig:
         def start(self, *params: str):
@@ -80,8 +80,7 @@ def rig(ros_context, start_process):
             from rollflap_ros.msg import RollCommand
 
             pubs = [self.node.create_publisher(RollCommand, "/roll_command", qos) for _ in range(n)]
-            assert self.spin_until(lambda: all(p.get_subscription_count() > 0 for p in pubs), 20.0)
-            self.spin_until(lambda: False, 0.5)  # let the reliable endpoints match both ways
+            assert wait_for_match(self, *pubs, subscriber="/planner", timeout=20.0), self.process.output()
             return pubs
 
         def spin_until(self, predicate, timeout: float) -> bool:

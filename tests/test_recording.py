@@ -27,7 +27,7 @@ from rollflap_ros.harness.node_process import package_prefix
 from rollflap_ros.recording import (DEFAULT_TOPICS, PARAMETERS_PREFIX, RECORDING_METADATA, Recorder, TopicCounts,
                                     message_definition, offered_qos_yaml, parameter_text, read_messages,
                                     read_parameters)
-from support import installed_executable, spin_until
+from support import installed_executable, spin_until, wait_for_match
 
 ROLLFLAP = str(package_prefix() / "bin" / "rollflap")
 SEPARATOR = "=" * 80
@@ -311,8 +311,7 @@ def test_every_message_on_every_default_topic_is_recorded_field_for_field(ros_co
     qos["wing_commands"] = qos["/diagnostics"] = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     publishers = {name: node.create_publisher(type(messages[0]), name, qos[name])
                   for name, messages in expected.items()}
-    assert spin_until(node, lambda: all(p.get_subscription_count() > 0 for p in publishers.values()),
-                      timeout=30.0, executor=executor), recorder.output()
+    assert wait_for_match(node, *publishers.values(), timeout=30.0), recorder.output()
     # Best-effort messages sent before the recorder's reader has matched our writer are lost by design (the writer
     # may see the reader first): warm up with messages marked as such until both sides have surely matched.
     best_effort = [name for name in expected if not types[name].reliable]
@@ -413,9 +412,11 @@ def test_a_flown_command_and_the_nodes_parameters_are_recorded_and_sigterm_leave
     node.create_subscription(StrokeResult, "/stroke_result", results, RELIABLE_QOS)
     node.create_subscription(RollState, "/roll_state", states, qos_profile_sensor_data)
     commands = node.create_publisher(RollCommand, "/roll_command", RELIABLE_QOS)
-    assert spin_until(node, lambda: commands.get_subscription_count() >= 2 and len(states) > 0  # planner + recorder
-                      and node.count_publishers("/stroke_result") >= 1, timeout=30.0, executor=executor)
-    spin_until(node, lambda: False, timeout=0.5, executor=executor)  # the planner's profile writer matches the sim
+    assert wait_for_match(node, commands, count=2, subscriber="/planner", timeout=30.0)  # planner + recorder
+    assert spin_until(node, lambda: len(states) > 0 and node.count_publishers("/stroke_result") >= 1, timeout=30.0,
+                      executor=executor)
+    assert spin_until(node, lambda: node.count_subscribers("/downstroke_profile") >= 3, timeout=30.0,
+                      executor=executor)  # the sim's, the recorder's and this node's readers are in the graph
     # The planner's profile writer must have matched the sim's reader, which this test cannot see: on a loaded machine
     # a first profile can go out before it has and is never flown. Each command is answered and recorded either way;
     # the first one flown (within 8 s) is the one checked below.
@@ -496,7 +497,7 @@ def test_a_topic_of_another_package_is_recorded_once_it_appears(ros_context, sta
     executor.add_node(node)
     publisher = node.create_publisher(String, "/rec_chatter", 10)
     wait_for_output(recorder, "recording /rec_chatter (std_msgs/msg/String) from now on")
-    assert spin_until(node, lambda: publisher.get_subscription_count() > 0, timeout=20.0, executor=executor)
+    assert wait_for_match(node, publisher, timeout=20.0)
     sent = [String(data=f"hello {i} °") for i in range(10)]
     for msg in sent:
         publisher.publish(msg)
@@ -523,7 +524,7 @@ def test_a_killed_recorder_leaves_what_it_flushed_readable(ros_context, start_pr
     executor.add_node(node)
     publisher = node.create_publisher(String, "/rec_killed", 10)
     wait_for_output(recorder, "recording /rec_killed (std_msgs/msg/String) from now on")
-    assert spin_until(node, lambda: publisher.get_subscription_count() > 0, timeout=20.0, executor=executor)
+    assert wait_for_match(node, publisher, timeout=20.0)
     for i in range(20):
         publisher.publish(String(data=f"before the kill {i}"))
     assert publisher.wait_for_all_acked(Duration(seconds=10))

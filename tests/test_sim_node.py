@@ -20,7 +20,7 @@ from rollflap_ros.model.return_stroke import plan_return
 from rollflap_ros.model.zero_momentum import solve_peak_times
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from rollflap_ros.sim_node import TickBudget, TicksDue
-from support import Collector, installed_executable, spin_until
+from support import Collector, installed_executable, spin_until, wait_for_match
 
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 PARAMS = ModelParams(c_star=1.0)
@@ -55,7 +55,8 @@ class Rig:
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diagnostics, 10)
         self.profiles = self.node.create_publisher(DownstrokeProfile, f"{topics}/downstroke_profile", QOS)
         self.wing_commands = self.node.create_publisher(JointState, f"{topics}/wing_commands", 10)
-        assert self.wait(lambda: len(self.states) > 0 and self.profiles.get_subscription_count() > 0, 20.0), \
+        assert self.wait(lambda: len(self.states) > 0, 20.0), process.output()
+        assert wait_for_match(self, self.profiles, self.wing_commands, timeout=20.0), \
             process.output()
 
     def wait(self, predicate, timeout):
@@ -139,7 +140,7 @@ def test_a_step_on_wing_commands_moves_the_wing_at_the_rigs_speed_limit_and_a_pl
     from rollflap_ros.domain.limits import WING_MAX_SPEED
 
     rig = start_sim()
-    assert rig.wait(lambda: len(rig.joints) > 0 and rig.wing_commands.get_subscription_count() > 0, 10.0)
+    assert rig.wait(lambda: len(rig.joints) > 0, 10.0)
     start = len(rig.joints)
     rig.stream(1.5, 0.0)
     assert rig.wait(lambda: abs(rig.joints.messages[-1].position[1] - 1.5) < 1e-9, 5.0), rig.process.output()
