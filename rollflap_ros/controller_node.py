@@ -59,6 +59,13 @@ its start is planned again, at most 3 times. The samples of each cycle, from jus
 its result, are what the estimator is given; the fit runs before the next measurement, and leaves out a cycle whose
 samples the model cannot explain (``cycles_left_out`` in /diagnostics, and a warning).
 
+Speed limit. Every return the controller plans obeys the planner's ``max_wing_speed`` (0: none), read from the
+planner (``<planner_node>/get_parameters``) when a goal starts: one source for the down-stroke's sweep cap and the
+return's speed, which the hil and hardware launch files set from the calibration the driver enforces. A wing's
+return is never shorter than 2 Δφ / max_wing_speed; a cycle whose ``return_duration`` is too short for its sweep
+is refused with the reason (the goal aborts: "the cycle could not be planned: return duration ... is too short for
+max_wing_speed ..."), never flown slowed. No answer from the planner within ``planner_timeout`` aborts the goal.
+
 Relative goals are measured from the roll read (as above) at the latest ``roll_state`` when the goal is accepted.
 The controller's estimates persist across goals and are reset to ``c_star``/``i_star``/``u_star`` when one of those
 (or ``stroke_duration``) is set. With ``adapt`` true, the planner gets c_star, i_star, u_star and stroke_duration (the
@@ -399,6 +406,7 @@ class ControllerNode(Node):
             target += origin.roll
             origin_stderr = origin.roll_stderr
         self._loaded = {}  # someone may have changed the planner since the last goal: tell it again
+        values["max_wing_speed"] = self._planner_speed_limit(timeout=values["planner_timeout"])
         stop = lambda: self._why_stop(goal_handle)  # noqa: E731
         while True:
             sample = self._now(values, interrupt=stop)
@@ -577,7 +585,8 @@ class ControllerNode(Node):
             error = target - (sample.roll + coasted)
             try:
                 cycle = plan_cycle(plan_down=plan_down, params=params, stroke_duration=goal.stroke_duration,
-                                   error=error, roll_rate=start_rate, return_duration=values["return_duration"])
+                                   error=error, roll_rate=start_rate, return_duration=values["return_duration"],
+                                   max_wing_speed=values["max_wing_speed"])
             except ValueError as problem:  # e.g. a return the model's ranges refuse
                 raise _GoalEnded(f"the cycle could not be planned: {problem}") from None
             if not cycle.feasible:
@@ -763,6 +772,23 @@ class ControllerNode(Node):
             if time.monotonic() + RETRY_PAUSE > deadline:
                 raise _GoalEnded(f"the planner kept answering {answer.reason!r} for {timeout:g} s")
             time.sleep(RETRY_PAUSE)
+
+    def _planner_speed_limit(self, *, timeout: float) -> float | None:
+        """The planner's ``max_wing_speed`` [rad/s], None for no limit (0, or a planner without that parameter)."""
+        values = self._call(self._get_client, GetParameters.Request(names=["max_wing_speed"]), timeout=timeout,
+                            what="get_parameters").values
+        if len(values) != 1:
+            raise _GoalEnded(f"the planner answered {len(values)} values for its max_wing_speed")
+        value = values[0]
+        if value.type == ParameterType.PARAMETER_DOUBLE:
+            speed = value.double_value
+        elif value.type == ParameterType.PARAMETER_INTEGER:
+            speed = float(value.integer_value)
+        else:
+            return None
+        if not math.isfinite(speed) or speed < 0.0:
+            raise _GoalEnded(f"the planner's max_wing_speed is {speed!r} rad/s: not a speed limit")
+        return speed or None
 
     def _load_planner(self, estimates: ModelParams, *, reference: float, timeout: float) -> None:
         """Give the planner the estimates (those of its parameters that differ), unless it has them already."""

@@ -61,7 +61,8 @@ DRIVER_PARAMS = (
     ParamSpec("calibration_file", "", "per-servo calibration YAML (device units, limits, speed limit, safe pose)"),
     ParamSpec("stream_rate", 500.0, "setpoint streaming rate", "Hz", 1.0, 5000.0),
     ParamSpec("watchdog_timeout", 0.2, "no fresh setpoints for this long moves the wings to the safe pose, at "
-              "preposition_speed", "s", 0.005, 10.0),
+              "preposition_speed (the stroke-start pose a planned return ended at is held until the next input)",
+              "s", 0.005, 10.0),
     ParamSpec("settle_time", 0.2, "wings rest at the stroke-start pose this long before a stroke", "s",
               0.001, 5.0),
     ParamSpec("preposition_speed", 1.0, "wing speed on the way back to the stroke-start pose, and of every move to "

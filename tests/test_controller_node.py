@@ -27,6 +27,8 @@ SIM = ["-p", "trial_from_rest:=false", "-p", f"c_star:={TRUE_C}", "-p", f"i_star
 TOLERANCE = math.radians(0.5)
 # rollflap_ros.controller_node's default; the test's own copy, so that a changed default is noticed.
 RATE_TOLERANCE = 0.005
+# The planner's speed limit, as hil.launch.py gives it from the rig's calibration (max_speed 60 rad/s).
+MAX_WING_SPEED = 60.0
 # The roll_states a goal's result is judged on (their mean): 50 ms of a 500 Hz rig, the span the controller reads
 # the roll over before it calls a goal reached.
 JUDGED_STATES = 25
@@ -118,8 +120,8 @@ def rig(tmp_path_factory):
 
     logs = tmp_path_factory.mktemp("controller")
     processes = [
-        NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0"],
-                    logs / "planner.log"),
+        NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0",
+                     "-p", f"max_wing_speed:={MAX_WING_SPEED}"], logs / "planner.log"),
         NodeProcess([installed_executable("sim_node"), "--ros-args", *SIM], logs / "sim.log"),
         NodeProcess([installed_executable("controller_node")], logs / "controller.log"),
     ]
@@ -188,6 +190,18 @@ def test_30_then_120_deg_goals_are_reached_within_half_a_degree_and_the_residual
     print("120 deg:", [(math.degrees(f.roll), f.roll_rate, f.c_star_estimate, f.i_star_estimate) for f in feedback],
           "residual", math.degrees(residual))
     assert abs(feedback[-1].roll_rate) <= RATE_TOLERANCE
+    # Issue 22 item 2: every return within the planner's speed limit (peak joint speed 2 dphi / d of both profiles),
+    # and the rig flew every stroke unslowed.
+    _within_speed_limit(rig, profiles)
+
+
+def _within_speed_limit(rig, profiles) -> None:
+    speeds = [2.0 * sweep / duration for p in profiles
+              for sweep, duration in ((p.sweep_right, p.return_duration_right), (p.sweep_left, p.return_duration_left))]
+    print("return peak speeds [rad/s]:", [round(v, 2) for v in speeds])
+    assert max(speeds) <= MAX_WING_SPEED * (1.0 + 1e-9), speeds
+    flown = {r.command_id: r for _, r in rig.results}
+    assert [flown[p.command_id].setpoints_rate_limited for p in profiles] == [0] * len(profiles)
 
 
 @pytest.mark.parametrize("goal, words", [

@@ -5,10 +5,12 @@ A stroke starts from the wings' stroke-start pose: the player first brings the w
 growing with the square of the wing speed) and waits until the body has settled, then plays the stroke in real time.
 If the ticket plans a return stroke (:attr:`~rollflap_ros.domain.outcome.StrokeTicket.return_stroke`), the player
 plays it in real time right after the down-stroke, on the plan's time base (it starts at the down-stroke's planned
-end), and then holds the stroke-start pose (0, 0); without one it holds the down-stroke's final pose. Streamed
-setpoints are passed through while they keep coming (not while a stroke or its return flies). When neither is fresh
-for ``watchdog_timeout``, :meth:`StrokePlayer.setpoint` returns None: the caller moves the wings to the safe pose
-(slowly, :class:`~rollflap_ros.hardware.streamer.SetpointStreamer`).
+end), and then holds the stroke-start pose (0, 0) until the next stroke or streamed setpoint: that is where the plan
+leaves the wings, and a closed loop plans its next cycle for seconds (a fit and a plan), during which the wings must
+stay where its model has them. Without a return it holds the down-stroke's final pose. Streamed setpoints are passed
+through while they keep coming (not while a stroke or its return flies). When neither a stream nor a final pose
+without a return is fresh for ``watchdog_timeout``, :meth:`StrokePlayer.setpoint` returns None: the caller moves the
+wings to the safe pose (slowly, :class:`~rollflap_ros.hardware.streamer.SetpointStreamer`).
 """
 from __future__ import annotations
 
@@ -46,7 +48,8 @@ class StrokePlayer:
     Parameters
     ----------
     watchdog_timeout : float
-        Seconds without a fresh setpoint source (a stroke or a streamed command) after which the safe pose is due.
+        Seconds without a fresh setpoint source (a stroke or a streamed command) after which the safe pose is due;
+        the stroke-start pose a planned return ended at is held without it.
     start_tolerance : float
         The wings count as at the stroke-start pose within this [rad].
     settle_time : float
@@ -66,6 +69,7 @@ class StrokePlayer:
     _streamed: tuple[float, float] | None = None
     _streamed_at: float = -math.inf
     _final: tuple[float, float] = (0.0, 0.0)
+    _returned: bool = False  # HOLDING the start pose a planned return ended at: no watchdog
     _last_now: float = math.nan
 
     def __post_init__(self) -> None:
@@ -83,7 +87,7 @@ class StrokePlayer:
     def clear(self) -> None:
         """Drop queued strokes and streamed setpoints (e-stop, deactivate)."""
         self._queue.clear()
-        self._active, self._streamed, self.phase = None, None, Phase.IDLE
+        self._active, self._streamed, self.phase, self._returned = None, None, Phase.IDLE, False
 
     def waiting(self) -> list[StrokeTicket]:
         """The strokes not started yet, in order: the one the wings are being brought to the start pose for, then
@@ -128,7 +132,7 @@ class StrokePlayer:
             events.append(StrokeEvent("finished", self._active, now))
             if self._active.return_stroke is None:
                 q_r, q_l, _, _ = stroke.wings(t=stroke.duration)
-                self._final = (float(q_r), float(q_l))
+                self._final, self._returned = (float(q_r), float(q_l)), False
                 self._active, self.phase, self._since = None, Phase.HOLDING, now
                 return self._final, events
             # The return starts where the down-stroke ends, at its planned end: a late tick does not delay it.
@@ -140,13 +144,13 @@ class StrokePlayer:
                 q_r, q_l, _, _ = back.wings(t=elapsed)
                 return (float(q_r), float(q_l)), events
             events.append(StrokeEvent("returned", self._active, now))
-            self._final = (0.0, 0.0)  # the stroke-start pose, where the return ends
+            self._final, self._returned = (0.0, 0.0), True  # the stroke-start pose, where the return ends
             self._active, self.phase, self._since = None, Phase.HOLDING, now
             return self._final, events
         if self._streamed is not None and now - self._streamed_at < self.watchdog_timeout:
             self.phase = Phase.STREAMING
             return self._streamed, events
-        if self.phase is Phase.HOLDING and now - self._since < self.watchdog_timeout:
+        if self.phase is Phase.HOLDING and (self._returned or now - self._since < self.watchdog_timeout):
             return self._final, events
         self.phase = Phase.IDLE
         return None, events

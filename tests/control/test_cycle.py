@@ -86,3 +86,27 @@ def test_coast_is_the_closed_form_of_a_body_damped_by_both_resting_wings(rate):
     got = coast(params=HIDDEN, stroke_duration=0.1, roll_rate=rate, duration=t)
     assert got == pytest.approx(expected, rel=1e-6, abs=1e-12)
     assert coast(params=ModelParams(c_star=1.0), stroke_duration=0.1, roll_rate=rate, duration=0.0) == (0.0, rate)
+
+
+def _return_speeds(cycle) -> list[float]:
+    back = cycle.return_plan  # peak joint speed 2 dphi / d of both profiles (model.inverse)
+    return [2.0 * back.sweep_right / back.duration_right, 2.0 * back.sweep_left / back.duration_left]
+
+
+def test_a_speed_limit_keeps_every_return_within_it_and_a_return_too_short_for_it_is_refused(planner):
+    """Issue 22 item 2: unlimited, the 120 deg error's first cycle returns its long wing at 69 rad/s (the
+    rig allows 60); limited to 60 rad/s no wing returns faster, and the cycle still brings the body closer. A
+    return duration the limit cannot fly the sweep in is refused with the reason, never planned slowed."""
+    params = ModelParams(c_star=1.0)
+
+    def cycle(**limit):
+        return plan_cycle(plan_down=lambda r: planner.plan(roll=r, stroke_duration=T_F), params=params,
+                          stroke_duration=T_F, error=120 * DEG, roll_rate=0.0, return_duration=T_RETURN, **limit)
+
+    free, limited = cycle(), cycle(max_wing_speed=60.0)
+    assert free.feasible and limited.feasible
+    assert max(_return_speeds(free)) > 60.0, _return_speeds(free)
+    assert max(_return_speeds(limited)) <= 60.0 * (1.0 + 1e-12), _return_speeds(limited)
+    assert 0.0 < limited.predicted_roll < 120 * DEG
+    with pytest.raises(ValueError, match="too short for max_wing_speed 5 rad/s"):
+        cycle(max_wing_speed=5.0)  # a 90 deg return at 5 rad/s needs 0.63 s, more than T_RETURN

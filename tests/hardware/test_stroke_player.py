@@ -136,9 +136,20 @@ def test_a_planned_return_plays_in_real_time_from_the_down_strokes_planned_end_t
     setpoint, events = player.setpoint(now=0.31, position=(0.0, 0.0))
     assert [e.kind for e in events] == ["returned"] and events[0].ticket.command_id == 5
     assert setpoint == (0.0, 0.0) and player.phase is Phase.HOLDING
-    # The start pose is held as a final pose is, until the watchdog: then the safe pose is due.
-    assert player.setpoint(now=0.50, position=(0.0, 0.0))[0] == (0.0, 0.0)
-    assert player.setpoint(now=0.52, position=(0.0, 0.0))[0] is None
+    # The start pose a planned return ended at is held past the watchdog (a closed loop's next cycle comes seconds
+    # later; issue 22 item 1), until a stream takes over: when that stops, the watchdog's safe pose is due.
+    assert player.setpoint(now=0.52, position=(0.0, 0.0))[0] == (0.0, 0.0)
+    assert player.setpoint(now=30.0, position=(0.0, 0.0)) == ((0.0, 0.0), []) and player.phase is Phase.HOLDING
+    player.stream(right=0.1, left=0.2, now=30.0)
+    assert player.setpoint(now=30.1, position=(0.0, 0.0))[0] == (0.1, 0.2) and player.phase is Phase.STREAMING
+    assert player.setpoint(now=30.21, position=(0.1, 0.2))[0] is None
+    # A down-stroke without a return leaves its end pose to the watchdog, as before.
+    player.play(StrokeTicket(stroke=SMOOTH, command_id=6))
+    player.setpoint(now=31.0, position=(0.0, 0.0))
+    assert [e.kind for e in player.setpoint(now=31.02, position=(0.0, 0.0))[1]] == ["started"]
+    assert [e.kind for e in player.setpoint(now=31.13, position=(1.0, 1.5))[1]] == ["finished"]
+    assert player.setpoint(now=31.3, position=(1.0, 1.5))[0] == pytest.approx((1.0, 1.5))
+    assert player.setpoint(now=31.34, position=(1.0, 1.5))[0] is None
 
 
 def test_streamed_setpoints_wait_for_the_return_and_the_next_stroke_starts_after_it():

@@ -42,10 +42,9 @@ and each bent cycle left the body rolling for two or three strokes more (docs/me
 A bent cycle does not bend the estimates: the controller leaves out of its fit a cycle its model cannot explain.
 
 The rig is continuous (nothing re-centres the body between cycles); the driver flies each profile's planned return
-itself and then holds the stroke-start pose. Its ``watchdog_timeout`` is the longest it takes (10 s): the controller
-plans each cycle for seconds (a fit and a planner reload), and the wings must not be sent to the safe pose between
-cycles (on the rig's calibration the safe pose is the stroke-start pose, so the watchdog would not move them, but
-a calibration with another safe pose would).
+itself and then holds the stroke-start pose until the next profile, with its default ``watchdog_timeout`` (0.2 s),
+while the controller plans the next cycle for seconds (a fit and a planner reload): the watchdog guards streams and
+a down-stroke's end pose, not the pose a planned return ended at.
 
 Load: the driver streams 500 setpoints a second from Python, and a stroke and its return last 0.4 s; every reader of
 its 500 Hz /roll_state and /joint_states costs the driver a send, so the driver client's own readers of those
@@ -62,13 +61,16 @@ import pytest
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from rollflap_ros.hardware import riglink
+from rollflap_ros.hardware.calibration import load_calibration
 from support import REPO, NodeProcess, installed_executable
 from test_controller_node import JUDGED_STATES, Rig, _reached
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 TRUE_C, TRUE_I, NOISE = 1.5, 0.1, 0.0005  # the hidden model; encoder noise [rad] as tests/hil/test_hil_campaign.py
 CALIBRATION = str(REPO / "launch_scripts" / "calibration" / "rig.yaml")
-DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION, settle_time=0.05, watchdog_timeout=10.0)
+# The planner's speed limit, given as hil.launch.py gives it: the calibration's max_speed, by the driver's loader.
+MAX_WING_SPEED = min(joint.max_speed for joint in load_calibration(CALIBRATION).joints)
+DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION, settle_time=0.05)
 # s of rig time after a stroke's result at which its residual rate is read: the controller's own CYCLE_MARGIN.
 AFTER_RESULT = 0.05
 # s: an arrival gap between a stroke's setpoints at the rig that its playout buffer does not hide.
@@ -123,7 +125,8 @@ def hil(tmp_path_factory):
     # The planner and the controller need no rig to start: they start while the rig's child process comes up.
     processes = [
         NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0",
-                     "-p", "stroke_duration:=0.1"], logs / "planner.log", cwd=REPO),
+                     "-p", "stroke_duration:=0.1", "-p", f"max_wing_speed:={MAX_WING_SPEED}"], logs / "planner.log",
+                    cwd=REPO),
         # Debug: its log says, cycle by cycle, what it planned, what the rig flew and what it fitted.
         NodeProcess([installed_executable("controller_node"), "--ros-args", "-p", f"rate_tolerance:={HIL_RATE}",
                      "--log-level", "roll_controller:=debug"], logs / "controller.log", cwd=REPO),
@@ -214,6 +217,11 @@ def _flew_every_return(hil, profiles, strokes: int) -> None:
         assert flown.status == "flown" and flown.servo_model == "hardware", flown
         assert math.isfinite(flown.return_roll) and math.isfinite(flown.return_roll_rate), flown
         assert flown.setpoints_clamped == 0 and flown.setpoints_rejected == 0, flown
+        # Issue 22 item 2: the return within the calibration's speed limit (peak joint speed 2 dphi / d), so that
+        # the driver slows none of its setpoints.
+        for sweep, duration in ((p.sweep_right, p.return_duration_right), (p.sweep_left, p.return_duration_left)):
+            assert 2.0 * sweep / duration <= MAX_WING_SPEED * (1.0 + 1e-9), (p, MAX_WING_SPEED)
+        assert flown.setpoints_rate_limited == 0, flown
     _, _, wing_right, wing_left = hil.roll_now()
     # The return ends at the stroke-start pose, where the rig's servos report the wings.
     assert abs(wing_right) < 1e-3 and abs(wing_left) < 1e-3, (wing_right, wing_left)
