@@ -32,7 +32,10 @@ How a goal ends (FlyRoll result ``reason``):
   ``model.kinematics.STROKE_DURATION_RANGE``). A finite target of any size is well-formed (it flies max_strokes).
 - anything else that stops it (aborted): no ``roll_state`` within ``roll_state_timeout``, no planner or no answer
   within ``planner_timeout``, a cycle the model cannot plan, no StrokeResult within ``result_timeout``, a stroke whose
-  status is not "flown" (its status and reason), more than one publisher on ``roll_state`` (also a WARN on
+  status is not "flown" (its status and reason), a rig that flies no planned return (a StrokeResult whose
+  ``return_roll`` is not finite: the sim with ``trial_from_rest`` true) or re-centres the body between strokes (a
+  roll step between two readings at rest that the body's rate cannot explain,
+  :func:`~rollflap_ros.control.continuity.recentring`), both after the first stroke that shows it; more than one publisher on ``roll_state`` (also a WARN on
   /diagnostics), a roll reading that is not finite, the node shutting down. A result's roll and error are finite or
   NaN.
 
@@ -60,7 +63,7 @@ its result, are what the estimator is given; the fit runs before the next measur
 samples the model cannot explain (``cycles_left_out`` in /diagnostics, and a warning).
 
 Speed limit. Every return the controller plans obeys the planner's ``max_wing_speed`` (0: none), read from the
-planner (``<planner_node>/get_parameters``) when a goal starts: one source for the down-stroke's sweep cap and the
+planner (``<planner_node>/get_parameters``) before a goal's first cycle: one source for the down-stroke's sweep cap and the
 return's speed, which the hil and hardware launch files set from the calibration the driver enforces. A wing's
 return is never shorter than 2 Δφ / max_wing_speed; a cycle whose ``return_duration`` is too short for its sweep
 is refused with the reason (the goal aborts: "the cycle could not be planned: return duration ... is too short for
@@ -98,6 +101,7 @@ from rclpy.validate_node_name import validate_node_name
 
 from rollflap_ros.action import FlyRoll
 from rollflap_ros.control.adaptation import OnlineIdentification
+from rollflap_ros.control.continuity import recentring
 from rollflap_ros.control.cycle import coast, plan_cycle
 from rollflap_ros.control.goal import (MAX_STROKES_RANGE, TOLERANCE_RANGE, GoalSettings, goal_settings, hold_check,
                                        reached)
@@ -224,12 +228,18 @@ class _StateReader:
         self._node.destroy_node()
 
 
-class _GoalEnded(Exception):
-    """Ends a goal from deep inside a cycle: ``reason`` is its result's reason."""
+NO_RETURN = ("the rig did not fly the planned return (its StrokeResult's return_roll is not finite): it re-centres "
+             "between strokes or flies no returns; the closed loop needs a continuous rig (sim_node: "
+             "trial_from_rest:=false)")
 
-    def __init__(self, reason: str) -> None:
+
+class _GoalEnded(Exception):
+    """Ends a goal from deep inside a cycle: ``reason`` is its result's reason; ``flown``: the cycle's stroke was
+    flown (it counts in the result's ``strokes``)."""
+
+    def __init__(self, reason: str, *, flown: bool = False) -> None:
         super().__init__(reason)
-        self.reason = reason
+        self.reason, self.flown = reason, flown
 
 
 def _double(name: str, value: float) -> ParameterMsg:
@@ -366,6 +376,7 @@ class ControllerNode(Node):
             finally:
                 self._flying.release()
         except _GoalEnded as end:
+            state["strokes"] += end.flown
             return self._end(goal_handle, state, end.reason)
         except Exception as error:  # noqa: BLE001 - every goal ends with a result, a defect included
             with self._cond:
@@ -406,7 +417,6 @@ class ControllerNode(Node):
             target += origin.roll
             origin_stderr = origin.roll_stderr
         self._loaded = {}  # someone may have changed the planner since the last goal: tell it again
-        values["max_wing_speed"] = self._planner_speed_limit(timeout=values["planner_timeout"])
         stop = lambda: self._why_stop(goal_handle)  # noqa: E731
         while True:
             sample = self._now(values, interrupt=stop)
@@ -557,6 +567,8 @@ class ControllerNode(Node):
         with self._cond:
             estimator = self._estimator
         reference = values["stroke_duration"]
+        if "max_wing_speed" not in values:  # the goal's first cycle: its speed limit is the planner's now
+            values["max_wing_speed"] = self._planner_speed_limit(timeout=values["planner_timeout"])
         if values["adapt"]:
             self._load_planner(estimator.estimates, reference=reference, timeout=values["planner_timeout"])
         params = estimator.estimates.with_stroke_duration(duration=goal.stroke_duration, reference_duration=reference)
@@ -627,11 +639,21 @@ class ControllerNode(Node):
             raise _GoalEnded(f"stroke {result.status}: {result.reason}")
         with self._cond:
             self._counts["strokes_flown"] += 1
+        if not (math.isfinite(result.return_roll) and math.isfinite(result.return_roll_rate)):
+            raise _GoalEnded(NO_RETURN, flown=True)
         result_stamp = result.header.stamp.sec + 1e-9 * result.header.stamp.nanosec  # checked: _on_result
         fresh = self._wait_sample(after=seq, not_before=result_stamp + CYCLE_MARGIN,
                                   timeout=values["roll_state_timeout"])
         flown = time.monotonic()
         self._check_sources()  # before the fit: a second source's states must not teach the estimates
+        with self._cond:
+            readings = np.array([(s.t, s.roll, s.roll_rate, s.wing_right, s.wing_left) for s in self._samples
+                                 if sample.t <= s.t <= fresh.t]).reshape(-1, 5)
+        recentred = recentring(t=readings[:, 0], roll=readings[:, 1], roll_rate=readings[:, 2],
+                               wing_right=readings[:, 3], wing_left=readings[:, 4])
+        if recentred:  # every stroke would start from rest at 0: no cycle brings the body closer
+            self.get_logger().warning(recentred, throttle_duration_sec=5.0)
+            raise _GoalEnded(recentred, flown=True)
         with self._cond:
             flight = np.array([(s.t, s.wing_right, s.wing_left) for s in self._samples
                                if published <= s.t <= fresh.t]).reshape(-1, 3)

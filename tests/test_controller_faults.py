@@ -212,3 +212,36 @@ def test_a_burst_of_200_goals_gets_an_answer_for_each_and_a_result_for_each_acce
     assert after["goals_rejected"] - before["goals_rejected"] == BURST - len(accepted), (before, after)
     assert len(accepted) >= 1
     client.destroy()
+
+
+def test_a_rig_that_re_centres_between_strokes_aborts_the_goal_with_the_reason(rig):
+    """Issue 22 item 3: the sim with trial_from_rest true puts the body back at 0, at rest, when each stroke starts;
+    no cycle brings it closer. The goal aborts after the stroke that shows it, with the reason, and flies on when the
+    sim is continuous again."""
+    from action_msgs.msg import GoalStatus
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    client = rig.node.create_client(SetParameters, "/sim/set_parameters")
+
+    def trials(value: bool) -> None:
+        assert client.wait_for_service(timeout_sec=10.0)
+        future = client.call_async(SetParameters.Request(parameters=[Parameter(
+            name="trial_from_rest", value=ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value))]))
+        assert rig.spin_until(future.done, timeout=10.0) and future.result().results[0].successful, future.result()
+
+    trials(True)
+    try:
+        answer, feedback, profiles = rig.fly(target_roll=math.radians(120.0), relative=True, timeout=90.0)
+        result = answer.result
+        # The sim says so: it flies no planned return in trial mode (NaN return fields), so the first stroke shows it.
+        assert answer.status == GoalStatus.STATUS_ABORTED and "did not fly the planned return" in result.reason, result
+        assert "trial_from_rest:=false" in result.reason and result.strokes == 1, result
+        assert len(profiles) == 1  # the stroke that showed it was flown, and nothing after it
+    finally:
+        trials(False)
+    # The change rebuilt the sim at rest at 0: a relative goal's origin is read from a line through the last 0.05 s of
+    # roll_state, which must not span that jump (its standard error would exceed the tolerance: never reached).
+    rig.roll_now(count=2 * JUDGED_STATES)
+    answer, _, _ = rig.fly(target_roll=math.radians(10.0), relative=True, timeout=90.0)
+    assert answer.status == GoalStatus.STATUS_SUCCEEDED, answer.result
