@@ -19,6 +19,7 @@ import tempfile
 import threading
 import time
 import tty
+import weakref
 from typing import Callable, Sequence
 
 __all__ = ["PtyDevice", "StopRequest", "run_from_command_line", "stop_on_signals"]
@@ -44,9 +45,12 @@ class PtyDevice(abc.ABC):
 
     def __init__(self, *, port: str | None = None, tick_period: float = 0.001) -> None:
         self._own_dir = None
+        self._remove_dir: Callable[[], None] = lambda: None
         if port is None:
             self._own_dir = tempfile.mkdtemp(prefix="rollflap-emu-")
             port = os.path.join(self._own_dir, "tty")
+            # Removed by stop(), or when the device is collected or the interpreter exits without one.
+            self._remove_dir = weakref.finalize(self, shutil.rmtree, self._own_dir, True)
         self.port = port
         self._tick_period = tick_period
         self._lock = threading.Lock()
@@ -98,8 +102,7 @@ class PtyDevice(abc.ABC):
             self._thread = None
         with self._lock:
             self._unplug_locked()
-        if self._own_dir is not None:
-            shutil.rmtree(self._own_dir, ignore_errors=True)
+        self._remove_dir()
 
     def unplug(self) -> None:
         """Close the pty and remove the link, like pulling the USB cable."""
