@@ -1,7 +1,7 @@
 """controller_node over real DDS when something is wrong: never hung, never fooled; and "reached" means held.
 
 The installed planner, a continuous sim (its model hidden: C* = 1.5, I* = 0.1) and the controller at its defaults,
-as in tests/test_controller_node.py (whose ``Rig`` this module reuses, with nodes of its own: the counts on
+as in tests/test_controller_node.py (whose ``flying_rig`` this module reuses, with nodes of its own: the counts on
 /diagnostics are this module's). What a goal achieved is judged from /roll_state; the tests run in file order.
 """
 from __future__ import annotations
@@ -11,9 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from rollflap_ros.harness.node_process import NodeProcess
-from support import installed_executable, wait_for_match
-from test_controller_node import COMMAND_ID_BASE, JUDGED_STATES, SIM, TOLERANCE, Rig, _reached, output
+from support import wait_for_match
+from test_controller_node import COMMAND_ID_BASE, JUDGED_STATES, TOLERANCE, _reached, flying_rig, output
 
 pytestmark = pytest.mark.ros
 # rollflap_ros.controller_node's default hold_time [s]; the test's own copy, so that a changed default is noticed.
@@ -24,32 +23,15 @@ BURST = 200
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
 
-    logs = tmp_path_factory.mktemp("controller_faults")
-    processes = [
-        NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0"],
-                    logs / "planner.log"),
-        NodeProcess([installed_executable("sim_node"), "--ros-args", *SIM], logs / "sim.log"),
-        NodeProcess([installed_executable("controller_node")], logs / "controller.log"),
-    ]
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    try:
-        view = Rig(context)
-        view.processes = processes
+    def diagnostics(view) -> None:
         view.diagnostics = []  # (arrival index, DiagnosticStatus) of the controller
         view.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: view.diagnostics.extend(
             (view._tick(), s) for s in m.status if s.name == DIAGNOSTICS_NAME), 10)
-        assert view.client.wait_for_server(timeout_sec=60.0), [p.output() for p in processes]
-        assert view.spin_until(lambda: len(view.states) > 10, timeout=30.0), processes[1].output()
-        view.spin_until(lambda: False, timeout=0.5)  # the controller's topics match the rig's
+
+    with flying_rig(tmp_path_factory.mktemp("controller_faults"), setup=diagnostics) as view:
         yield view
-    finally:
-        rclpy.try_shutdown(context=context)
-        for process in processes:
-            process.stop()
 
 
 def _status(rig, predicate=lambda status, values: True, *, timeout: float = 10.0):

@@ -8,6 +8,7 @@ start costs seconds on a loaded machine); the tests run in file order and each m
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 
@@ -116,9 +117,17 @@ class Rig:
 
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory):
+    with flying_rig(tmp_path_factory.mktemp("controller")) as view:
+        yield view
+
+
+@contextlib.contextmanager
+def flying_rig(logs, *, setup=lambda view: None):
+    """The installed planner (C* = 1, I* = 0, the rig's speed limit), a continuous sim (its model hidden) and the
+    controller at its defaults, logging into ``logs``; yields the test's :class:`Rig` view once the FlyRoll server
+    answers and roll_states arrive (``setup(view)`` runs before that, e.g. to subscribe to more)."""
     import rclpy
 
-    logs = tmp_path_factory.mktemp("controller")
     processes = [
         NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0",
                      "-p", f"max_wing_speed:={MAX_WING_SPEED}"], logs / "planner.log"),
@@ -130,6 +139,7 @@ def rig(tmp_path_factory):
     try:
         view = Rig(context)
         view.processes = processes
+        setup(view)
         assert view.client.wait_for_server(timeout_sec=60.0), [p.output() for p in processes]
         assert view.spin_until(lambda: len(view.states) > 10, timeout=30.0), processes[1].output()
         view.spin_until(lambda: False, timeout=0.5)  # the controller's topics match the rig's

@@ -36,10 +36,16 @@ ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # see the module docstring
 # (docs/measurements.md, "Stalled strokes").
 STALL = 0.006
 # The largest tracking error a device that plays every setpoint on time can show [rad]: its servos move in a line
-# from one due setpoint to the next, so a frame is at most one stream period's motion (at the rig's speed limit)
-# from the setpoint due at its instant, twice for the frame's own period. Comparing with the setpoint sent last, as
-# the driver once did, added the 20 ms playout delay's motion: 0.68-1.17 rad.
-TRACKING_BOUND = 2 * WING_MAX_SPEED / 500.0  # the driver's default stream_rate, 500 Hz
+# from one due setpoint to the next, so a frame is at most the motion (at the rig's speed limit) between two due
+# setpoints from the one due at its instant, plus one frame period. Between two setpoints lies one stream period, or
+# the stroke's largest gap when its stream stalled (up to STALL here: a loaded run measured 0.286 rad against the
+# 0.24 rad a 2-period bound gives). Comparing with the setpoint sent last, as the driver once did, added the 20 ms
+# playout delay's motion: 0.68-1.17 rad.
+PERIOD = 1.0 / 500.0  # the driver's default stream_rate, 500 Hz
+
+
+def tracking_bound(gap: float) -> float:
+    return WING_MAX_SPEED * (max(gap, PERIOD) + PERIOD)
 ATTEMPTS = 10
 REAL_PORT = os.environ.get("ROLLFLAP_HIL_PORT", "")
 VARIANTS = ["emulated", pytest.param("real", marks=pytest.mark.skipif(
@@ -150,7 +156,7 @@ def test_flown_roll_matches_the_profiles_prediction(hil):
         assert abs(result.final_roll_rate) < 0.2
         tracking.append(result.max_wing_tracking_error)
         if rig.emulator is not None:  # a real device's servos lag as they do
-            assert 0.0 < result.max_wing_tracking_error <= TRACKING_BOUND, (tracking, TRACKING_BOUND)
+            assert 0.0 < result.max_wing_tracking_error <= tracking_bound(gap), (tracking, gap, tracking_bound(gap))
         assert driver.states.messages[-1].source == "hardware"
     print(f"\nHIL {rig.variant}: flown - predicted roll [deg] for 10, -20, 30 deg: "
           + ", ".join(f"{e:+.3f}" for e in errors) + (f" ({refown} stroke(s) flown again)" if refown else "")
