@@ -33,7 +33,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from rollflap_ros.msg import RollCommand, StrokeResult  # noqa: E402
 from rollflap_ros.harness.node_process import NodeProcess, package_prefix  # noqa: E402
-from support import REPO, Collector, spin_until  # noqa: E402
+from support import REPO, Collector, spin_until, wait_for_match  # noqa: E402
 
 pytestmark = [pytest.mark.ros, pytest.mark.slow]
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
@@ -75,24 +75,34 @@ def launch_file(tmp_path):
 
 
 def fly_one(context, namespace: str = "", stroke_duration: float = 0.0) -> StrokeResult:
-    """Publish roll commands in ``namespace`` until one is answered with a result; return its StrokeResult."""
+    """Publish roll commands in ``namespace`` until one is answered with a result; return its StrokeResult.
+
+    Once its publisher has matched the planner, a command is sent every 2 s until any of them is flown: the planner's
+    first answers may go out before its profile writer matched the rig's reader (not visible from here) or before the
+    launch activated the driver (refused), and a 1 s stroke queued behind another takes longer than 2 s to answer, so
+    the first one flown counts."""
     node = rclpy.create_node("launch_probe", context=context)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
     results = Collector()
     node.create_subscription(StrokeResult, f"{namespace}/stroke_result", results, QOS)
     commands = node.create_publisher(RollCommand, f"{namespace}/roll_command", QOS)
-    deadline = time.monotonic() + 60.0
-    command_id = 0
-    while time.monotonic() < deadline:
-        command_id += 1
-        commands.publish(RollCommand(id=command_id, roll_angle=0.2, stroke_duration=stroke_duration))
-        if spin_until(node, lambda: any(r.command_id == command_id for r in results.messages), timeout=2.0,
-                      executor=executor):
-            node.destroy_node()
-            return next(r for r in results.messages if r.command_id == command_id)
-    node.destroy_node()
-    raise AssertionError("no roll command was flown")
+    try:
+        assert wait_for_match(node, commands, subscriber=f"{namespace}/planner", timeout=60.0), "no planner"
+        deadline = time.monotonic() + 60.0
+        sent: set[int] = set()
+
+        def flown(result) -> bool:  # a command sent before the launch activated the driver is refused: the next one
+            return result.command_id in sent and result.status == "flown"
+        while time.monotonic() < deadline:
+            sent.add(len(sent) + 1)
+            commands.publish(RollCommand(id=len(sent), roll_angle=0.2, stroke_duration=stroke_duration))
+            if spin_until(node, lambda: any(flown(r) for r in results.messages), timeout=2.0, executor=executor):
+                return next(r for r in results.messages if flown(r))
+        raise AssertionError(f"no roll command was flown: {[(r.command_id, r.status, r.reason) for r in results.messages]}")
+    finally:
+        executor.remove_node(node)
+        node.destroy_node()
 
 
 def parameter(context, node_name: str, name: str):
