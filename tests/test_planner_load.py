@@ -212,14 +212,17 @@ def test_answers_for_built_durations_never_wait_behind_table_builds(rig):
         (len(everything - set(rig.answered())), sum(not f.done() for _, f in calls), rig.process.output()[-3000:])
     # Ordering: the last builds queued are still waiting now that all 200 answers are in.
     answers = rig.answered()
-    queued = [a for i, a in answers.items() if i in new and "being built" in a.reason]
+    service = {kind: [f.result().profile for k, f in calls if k == kind] for kind in ("new", "default")}
+    # Queued builds, asked for on the topic or the service: which of the two filled the bounded queue first is the
+    # executor's order (a loaded run answered every topic request "queue full", the service's having come first).
+    queued = [a for a in [*(answers[i] for i in new), *service["new"]] if "being built" in a.reason]
+    assert queued, [a.reason for a in [*(answers[i] for i in new), *service["new"]]][:5]
     last = max(queued, key=lambda a: int(a.reason.split("(")[1].split()[0]))
     still = rig.plan.call_async(PlanRoll.Request(command=RollCommand(id=1, roll_angle=0.1,
                                                                      stroke_duration=last.stroke_duration)))
     assert rig.spin_until(still.done, 10.0)
     assert "being built" in still.result().profile.reason, still.result().profile.reason
 
-    service = {kind: [f.result().profile for k, f in calls if k == kind] for kind in ("new", "default")}
     for answer in [*(answers[i] for i in default), *service["default"]]:
         assert answer.feasible, answer.reason
     for answer in [*(answers[i] for i in new), *service["new"]]:
