@@ -99,7 +99,7 @@ def bench_inprocess(n_strokes: int) -> list[tuple[str, float, float, str]]:
     for _ in range(REPEATS):  # interleaved, best of REPEATS: the machine is shared
         for label, rig_cls in variants:
             flight = RigFlight(rig=rig_cls(params=params, stroke_duration=STROKE_DURATION), servo_right=IdealServo(),
-                               servo_left=IdealServo(), limits=limits)
+                               servo_left=IdealServo(), limits=limits, trial_from_rest=True)  # paper-style trials
             outcomes, ticks = [], 0
             t0 = time.perf_counter()
             for stroke in strokes:

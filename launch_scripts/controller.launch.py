@@ -4,7 +4,7 @@
 
 With ``controller:=true`` it starts ``controller_node`` (node name ``roll_controller``, serving the FlyRoll action
 ``fly_roll``) in ``namespace``; with ``controller:=false`` (the default) nothing. The controller needs a continuous
-rig: the driver always is, the sim with ``trial_from_rest:=false`` (sim.launch.py sets that when controller:=true).
+rig: the driver always is, the sim with ``trial_from_rest`` false (its default).
 """
 import os
 

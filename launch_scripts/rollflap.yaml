@@ -42,8 +42,8 @@
     roll_bias: 0.0           # [rad]
     noise_seed: 0
     max_queued_strokes: 10   # most strokes waiting behind the flying one (start-up only)
-    trial_from_rest: true    # every stroke a trial from rest; false: continuous, as a real rig (sim.launch.py
-                             # controller:=true sets false)
+    trial_from_rest: false   # continuous, as a real rig; true: every stroke a trial from rest (the paper's
+                             # trials; sim.launch.py sets it from its trial_from_rest argument)
     bearing_viscous: 0.0     # viscous bearing friction b [1/s]
     bearing_coulomb: 0.0     # Coulomb bearing friction c [rad/s^2]
 

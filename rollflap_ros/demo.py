@@ -1,8 +1,9 @@
 """`make demo`: the planner and the simulated rig as ROS 2 node processes, open loop and then closed loop.
 
 1. Open loop: starts the installed ``planner_node`` and ``sim_node`` (what ``ros2 launch rollflap_ros
-   sim.launch.py`` starts on a distro) with the package's parameter file, sends a series of roll commands including
-   one out of reach and one invalid, prints a table and writes a plot of ψ(t) and the wing angles (``demo.png``).
+   sim.launch.py trial_from_rest:=true`` starts on a distro) with the package's parameter file and the sim in trial
+   mode (every stroke a trial from rest, as the paper's), sends a series of roll commands including one out of reach
+   and one invalid, prints a table and writes a plot of ψ(t) and the wing angles (``demo.png``).
 2. Closed loop (what ``sim.launch.py controller:=true`` starts): in the namespace ``/closed_loop``, a planner that
    assumes C* = 1, I* = 0, a continuous sim that is the "real" rig (C* = 1.5, I* = 0.1) and ``controller_node``;
    ``rollflap fly --roll-deg 120`` (beyond one stroke's reach) as a child process; writes the measured ψ(t) with the
@@ -32,7 +33,9 @@ CLOSED_LOOP_NS = "/closed_loop"
 
 
 def start_nodes(out: Path, params_file: Path) -> list[NodeProcess]:
-    return [NodeProcess([installed_executable(node), "--ros-args", "--params-file", str(params_file)],
+    """The open loop's planner and sim (trials from rest: each command's stroke flies from ψ = 0 at rest)."""
+    own = {"planner_node": [], "sim_node": ["-p", "trial_from_rest:=true"]}
+    return [NodeProcess([installed_executable(node), "--ros-args", "--params-file", str(params_file), *own[node]],
                         out / f"{node}.log") for node in ("planner_node", "sim_node")]
 
 

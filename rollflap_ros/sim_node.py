@@ -25,16 +25,17 @@ is the physics time it covers (``sim_time`` on /diagnostics; /diagnostics is sta
 
 How strokes follow each other (``trial_from_rest``):
 
-- true (the default): each profile is one trial from rest. The rig is put back at ψ = 0 with the wings at the
-  stroke-start pose when the stroke starts; its StrokeResult is published when the down-stroke ends. A planned return
-  (``return_duration_right/left``) is not flown; the result's return fields are NaN.
-- false: the rig is continuous, as the real one. ψ and its rate carry over from stroke to stroke (``roll_state``
+- false (the default): the rig is continuous, as the real one. ψ and its rate carry over from stroke to stroke (``roll_state``
   shows the accumulated roll; ``flown_roll`` is still measured from the stroke's start). A profile with a planned
   return has it flown right after its down-stroke, and its StrokeResult is published when the return has ended, with
   ``return_roll`` (from the down-stroke's end) and ``return_roll_rate``. Without one, the result is published at the
   down-stroke's end and the wings hold its final pose. As on the driver, every stroke starts once the wings are at
   the stroke-start pose (brought back at ``preposition_speed`` when no return did) and have rested there
   ``settle_time``.
+- true: each profile is one trial from rest, as the paper's trials (and campaigns that ask for them). The rig is
+  put back at ψ = 0 with the wings at the stroke-start pose when the stroke starts; its StrokeResult is published
+  when the down-stroke ends. A planned return (``return_duration_right/left``) is not flown; the result's return
+  fields are NaN. The closed loop (roll_controller) cannot fly on such a rig: it aborts a goal at the first stroke.
 
 ``bearing_viscous`` and ``bearing_coulomb`` add bearing friction to the body's roll (zero: the paper's model).
 
@@ -116,8 +117,9 @@ SIM_PARAMS = MODEL_PARAMS + (
               0.0, math.pi),
     ParamSpec("wing_max_speed", WING_MAX_SPEED, "wing speed limit of the setpoints, as the rig's calibration "
               "max_speed; faster steps are slowed (a stroke within it flies as planned)", "rad/s", 0.1, 1e4),
-    ParamSpec("trial_from_rest", True, "true: every stroke is a trial from rest (the rig is re-centred when it "
-              "starts); false: continuous, the roll carries over and planned return strokes are flown"),
+    ParamSpec("trial_from_rest", False, "false: continuous, as the real rig, the roll carries over and planned "
+              "return strokes are flown; true: every stroke is a trial from rest (the rig is re-centred when it "
+              "starts), as the paper's trials"),
     # The driver's names, meanings and ranges (driver_node.DRIVER_PARAMS): the same stroke-start rule on both rigs.
     ParamSpec("preposition_speed", 1.0, "wing speed on the way back to the stroke-start pose before a stroke when no "
               "return stroke brought them there (trial_from_rest false)", "rad/s", 0.01, 100.0),

@@ -189,7 +189,7 @@ def test_an_infeasible_profile_without_a_stroke_gets_no_result_and_is_counted(st
 
 def test_a_burst_beyond_the_queue_bound_supersedes_the_oldest_waiting_strokes_and_each_gets_one_result(start_sim):
     bound, n = 3, 9
-    rig = start_sim(f"max_queued_strokes:={bound}")
+    rig = start_sim(f"max_queued_strokes:={bound}", "trial_from_rest:=true")  # each flown one a trial from rest
     stroke = reference_profile(0, 60.0, 120.0)
     ids = list(range(400, 400 + n))
     for command_id in ids:  # in one burst: the first starts flying, the rest queue behind it

@@ -93,7 +93,7 @@ def start_sim(ros_context, start_process):
 
 @pytest.mark.ros
 def test_a_profile_flown_with_ideal_servos_ends_at_the_predicted_roll_with_the_momentum_arrested(start_sim):
-    rig = start_sim()
+    rig = start_sim("trial_from_rest:=true")  # two trials from rest: the second is the first mirrored
     profile = reference_profile(5, 60.0, 120.0)
     result = rig.fly(profile)
     assert result.command_id == 5 and result.servo_model == "ideal"
@@ -139,7 +139,7 @@ def test_a_step_on_wing_commands_moves_the_wing_at_the_rigs_speed_limit_and_a_pl
     WING_MAX_SPEED (60 rad/s). Measured as a user would, from /joint_states and its stamps (physics time)."""
     from rollflap_ros.domain.limits import WING_MAX_SPEED
 
-    rig = start_sim()
+    rig = start_sim("trial_from_rest:=true")  # the planned stroke below: a trial from rest, not from the streamed pose
     assert rig.wait(lambda: len(rig.joints) > 0, 10.0)
     start = len(rig.joints)
     rig.stream(1.5, 0.0)
@@ -295,7 +295,7 @@ def with_return(profile: DownstrokeProfile, *, duration: float = 0.12) -> Downst
 
 @pytest.mark.ros
 def test_a_continuous_sim_keeps_the_roll_across_two_profiles_and_flies_their_returns(start_sim):
-    rig = start_sim("trial_from_rest:=false")
+    rig = start_sim()  # continuous: the default
     n = len(rig.diagnostics)
     assert rig.wait(lambda: len(rig.diagnostics) > n, 10.0), rig.process.output()
     assert {kv.key: kv.value for kv in diagnostics_status(rig).values}["trial_from_rest"] == "false"

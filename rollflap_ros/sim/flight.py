@@ -27,11 +27,7 @@ with its lag and its own ``max_speed``).
 
 Two modes (``trial_from_rest``):
 
-- True (the default): each stroke is one trial from rest. When a stroke starts, the rig is returned to its start pose
-  (roll 0, wings at their stroke-start position, all at rest), as the real rig is re-centred between trials; the
-  flown roll is the roll at the end of the stroke. A ticket's return stroke is not flown (the return fields of the
-  outcome are NaN): the next trial starts from rest anyway.
-- False (continuous, as the real rig is): ψ and its rate carry over from stroke to stroke; the flown roll is measured
+- False (the default; continuous, as the real rig is): ψ and its rate carry over from stroke to stroke; the flown roll is measured
   from the stroke's start (ψ at the end minus ψ at the start). After a down-stroke whose ticket has a
   ``return_stroke``, that return is flown at once through the same sub-step machinery, and the outcome is released
   only when it has ended, with ``return_roll`` (ψ at the return's end minus ψ at the down-stroke's end) and
@@ -39,6 +35,10 @@ Two modes (``trial_from_rest``):
   driver (:class:`~rollflap_ros.hardware.stroke_player.StrokePlayer`): the wings are brought back to the start pose
   at ``preposition_speed`` if they are not there (each setpoint through the limit check, as a stroke's), rest there
   for ``settle_time`` (in whole ticks; after a return or a reset they are there already), and then the stroke flies.
+- True: each stroke is one trial from rest, as in the paper's trials. When a stroke starts, the rig is returned to
+  its start pose (roll 0, wings at their stroke-start position, all at rest), as a trial rig is re-centred between
+  trials; the flown roll is the roll at the end of the stroke. A ticket's return stroke is not flown (the return
+  fields of the outcome are NaN): the next trial starts from rest anyway.
 
 :meth:`RigFlight.reset` and :meth:`RigFlight.reconfigure` re-centre the rig in both modes (body at rest at ψ = 0, wings
 at the start pose). Streamed setpoints (``/wing_commands``) never reset anything.
@@ -115,8 +115,8 @@ class RigFlight:
         Most strokes that may wait behind the flying one (>= 1); None for no bound. A stroke queued beyond it
         supersedes the oldest waiting one.
     trial_from_rest : bool
-        True: every stroke is a trial from rest (the rig is re-centred when it starts). False: continuous, ψ carries
-        over, return strokes are flown (see the module docstring).
+        False (default): continuous, as the real rig, ψ carries over, return strokes are flown. True: every stroke
+        is a trial from rest (the rig is re-centred when it starts). See the module docstring.
     preposition_speed : float
         Continuous mode: wing speed [rad/s] (> 0) of the setpoints that bring the wings back to the start pose
         before a stroke, when no return stroke (or reset) did.
@@ -136,7 +136,7 @@ class RigFlight:
     servo_left: object
     limits: JointLimits
     max_queued: int | None = None
-    trial_from_rest: bool = True
+    trial_from_rest: bool = False
     preposition_speed: float = 1.0
     settle_time: float = 0.05
     limiter: SetpointLimiter = field(init=False)

@@ -382,7 +382,7 @@ def test_sim_survives_every_malformed_profile_and_wing_command_and_answers_every
     got = by_id(results.messages, "command_id")
     figures.add("lost", len(owed - set(got)))
     problems = check_results(profiles, got, rig="sim")
-    problems += check_return_results(return_cases, got, returns_flown=False, may_supersede=True)
+    problems += check_return_results(return_cases, got, returns_flown=True, may_supersede=True)  # continuous: default
     figures.add("return_fields_tried", len(return_cases))
     assert not problems, f"{len(problems)} problems:\n" + "\n".join(problems[:25])
     positions = [p for m in joints.messages for p in m.position[1:]]

@@ -1,4 +1,5 @@
-"""RigFlight: strokes flown on the stepping rig agree with the adaptive reference; servos, limits and trials."""
+"""RigFlight in trial mode (``trial_from_rest=True``, every stroke from rest): strokes flown on the stepping rig agree
+with the adaptive reference; servos, limits and trials. Continuous mode (the default): test_continuous.py."""
 from __future__ import annotations
 
 import math
@@ -23,7 +24,7 @@ LIMITS = JointLimits(low=math.radians(-10.0), high=math.radians(170.0))
 
 def flight(params: ModelParams, servo=IdealServo, duration: float = 0.1) -> RigFlight:
     return RigFlight(rig=RigSimulator(params=params, stroke_duration=duration), servo_right=servo(),
-                     servo_left=servo(), limits=LIMITS)
+                     servo_left=servo(), limits=LIMITS, trial_from_rest=True)
 
 
 def fly(f: RigFlight, stroke: Stroke, *, rate: float = 1000.0):
@@ -176,7 +177,8 @@ def _stroke(duration: float = 0.1) -> Stroke:
 
 def test_a_stroke_queued_beyond_the_bound_supersedes_the_oldest_waiting_one_never_the_flying_one():
     f = RigFlight(rig=RigSimulator(params=ModelParams(c_star=1.0), stroke_duration=0.1), servo_right=IdealServo(),
-                  servo_left=IdealServo(), limits=LIMITS, max_queued=2)
+                  servo_left=IdealServo(), limits=LIMITS, max_queued=2,
+                  trial_from_rest=True)
     tickets = [StrokeTicket(stroke=_stroke(), command_id=i) for i in range(1, 6)]
     assert f.queue(tickets[0]) is None
     f.tick(dt=1e-3)  # 1 is flying
