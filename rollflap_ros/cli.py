@@ -19,8 +19,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .base import checks
 from .files.writing import check_output, write_figure, write_file
-from .model import checks
 from .model.dynamics import simulate
 from .model.kinematics import MAX_SWEEP, PROFILES
 from .model.maps import RollMap, feasible_boundary, roll_map
@@ -39,7 +39,7 @@ def ranged(low: float, high: float = math.inf, *, unit: str = "", above: bool = 
     ``above``/``below`` leave out ``low``/``high``; ``high=math.inf`` sets no upper bound (the number must still be
     finite); ``zero`` accepts 0 as well (a flag whose 0 means "the default"); ``integer`` parses an int. With
     ``nargs`` every value is checked. Anything else (not a number, NaN, ±inf, out of the range) raises ValueError
-    "<prog>: <flag> must be <range>, got <text>" (:func:`rollflap_ros.model.checks.fail`) out of ``parse_args``,
+    "<prog>: <flag> must be <range>, got <text>" (:func:`rollflap_ros.base.checks.fail`) out of ``parse_args``,
     which :func:`main` prints with exit status 2, before the subcommand runs (so before any ROS import).
     """
     def shown(bound: float) -> str:

@@ -31,6 +31,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from rollflap_ros.base import checks
 from rollflap_ros.campaign import (FLOWN, NOT_PLANNED, PLAN_FILE, REPORT_FILE, TIMEOUT, TRIALS_FILE, Plan, Trial,
                                    TrialRecord, folder_state, load_plan, open_loop_plan, pending_trials,
                                    recording_name, report_figure, summary_record, write_plan_file, write_trials_csv)
@@ -84,7 +85,7 @@ def _check(args: argparse.Namespace) -> None:
     for name in ("timeout", "wait"):
         value = getattr(args, name)
         if not (math.isfinite(value) and 0.0 < value <= 3600.0):
-            raise ValueError(f"--{name} must be within (0, 3600] s, got {value}")
+            checks.fail(f"--{name}", "within (0, 3600] s", value)
 
 
 def _now() -> str:

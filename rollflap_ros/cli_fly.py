@@ -20,6 +20,7 @@ import sys
 import time
 from typing import Any
 
+from rollflap_ros.base import checks
 from rollflap_ros.cli import ranged
 from rollflap_ros.control.goal import MAX_STROKES_RANGE, TOLERANCE_RANGE
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
@@ -60,17 +61,15 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def _check(args: argparse.Namespace) -> None:
     """Raise ValueError (exit status 2) for an argument the controller would refuse or that makes no sense."""
-    if not math.isfinite(args.roll_deg):
-        raise ValueError(f"--roll-deg must be a finite number, got {args.roll_deg}")
-    if not (math.isfinite(args.tolerance_deg) and args.tolerance_deg >= 0.0):
-        raise ValueError(f"--tolerance-deg must be finite and >= 0, got {args.tolerance_deg}")
+    checks.finite("--roll-deg", args.roll_deg)
+    checks.non_negative("--tolerance-deg", args.tolerance_deg)
     if not 0 <= args.max_strokes <= 2**32 - 1:
-        raise ValueError(f"--max-strokes must be within [0, {2**32 - 1}], got {args.max_strokes}")
+        checks.fail("--max-strokes", f"within [0, {2**32 - 1}]", args.max_strokes)
     low, high = STROKE_DURATION_RANGE
     if args.stroke_duration != 0.0 and not low <= args.stroke_duration <= high:
-        raise ValueError(f"--stroke-duration must be 0 or within [{low:g}, {high:g}] s, got {args.stroke_duration}")
+        checks.fail("--stroke-duration", f"0 or within [{low:g}, {high:g}] s", args.stroke_duration)
     if not (math.isfinite(args.timeout) and 0.0 < args.timeout <= 3600.0):
-        raise ValueError(f"--timeout must be within (0, 3600] s, got {args.timeout}")
+        checks.fail("--timeout", "within (0, 3600] s", args.timeout)
 
 
 def _deg(value: float) -> float:

@@ -17,6 +17,7 @@ from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
 
+from rollflap_ros.base import checks
 from rollflap_ros.model.identify import IdentificationResult, RigRecording, identify
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import (BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, C_STAR_RANGE, I_STAR_RANGE,
@@ -360,7 +361,7 @@ def solve_physical(*, given: dict[str, float | None]) -> tuple[PhysicalParams, M
     values = {k: given.get(k) for k in _PHYSICAL + _DIMENSIONLESS}
     for name, value in values.items():
         if value is not None and not (math.isfinite(value) and value >= 0.0):
-            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+            checks.fail(name, "a finite number >= 0", value)
     assumed: list[str] = []
     if values["c_n0"] is None:  # a model constant, never solved for
         values["c_n0"] = 2.0
@@ -397,8 +398,6 @@ def run_params(args: argparse.Namespace) -> int:
     """Print the complete physical and dimensionless sets; exit status 2 on missing or contradicting values, or on
     values whose C*, I*, U or t_f leave the model's ranges (C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE,
     STROKE_DURATION_RANGE; the flags themselves are checked as they are parsed)."""
-    from rollflap_ros.model import checks
-
     ranges = (f"C* within [{C_STAR_RANGE[0]:g}, {C_STAR_RANGE[1]:g}], I* within [{I_STAR_RANGE[0]:g}, "
               f"{I_STAR_RANGE[1]:g}], U within [{U_STAR_RANGE[0]:g}, {U_STAR_RANGE[1]:g}] and t_f within "
               f"[{STROKE_DURATION_RANGE[0]:g}, {STROKE_DURATION_RANGE[1]:g}] s")

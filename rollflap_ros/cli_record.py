@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rollflap_ros.base import checks
 from rollflap_ros.files.writing import check_output
 
 __all__ = ["add_parser", "run"]
@@ -62,7 +63,7 @@ def default_name(now: float | None = None, *, folder: str | os.PathLike[str] = "
 
 def _check(args: argparse.Namespace) -> Path:
     if args.duration is not None and not args.duration > 0:
-        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+        checks.fail("--duration", "> 0 s", args.duration)
     if args.out is None:
         # A new name is never an existing file: --overwrite has nothing to replace. The file is still created
         # exclusively (create_file), so a name taken in the meantime is refused, not written through.

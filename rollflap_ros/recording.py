@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
+from rollflap_ros.base import checks
 from rollflap_ros.files import FileRefused
 from rollflap_ros.files.mcap_bounds import open_mcap
 from rollflap_ros.files.writing import create_file
@@ -625,7 +626,7 @@ class Recorder:
                  compression: str = "zstd", context: Any = None, flush_interval: float = 1.0,
                  log: Callable[[str], None] | None = None, overwrite: bool = False) -> None:
         if compression not in ("zstd", "lz4", "none"):
-            raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
+            checks.fail("compression", "zstd, lz4 or none", compression)
         if not flush_interval > 0:
             raise ValueError(f"flush_interval must be > 0 s, got {flush_interval}")
         from rclpy.exceptions import NameValidationException

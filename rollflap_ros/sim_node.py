@@ -81,12 +81,12 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.limits import WING_MAX_SPEED, WING_RANGE, JointLimits
 from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, StrokeOutcome
 from rollflap_ros.domain.periods import PeriodStats
 from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
                                    ticket_from_msg)
-from rollflap_ros.model import checks
 from rollflap_ros.model.params import BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, ModelParams
 from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 from rollflap_ros.node_main import spin_node

@@ -13,17 +13,18 @@ PACKAGE = Path(__file__).resolve().parents[1] / "rollflap_ros"
 
 # Room -> the rooms of the package it may import (itself always). Top-level modules (node shells, CLI) are not a room.
 ALLOWED = {
-    "model": set(),
-    "files": set(),
-    "domain": {"model"},
-    "sim": {"model", "domain"},
-    "hardware": {"model", "domain", "files"},
-    "emulators": {"model", "domain", "sim", "hardware"},
-    "harness": {"model", "domain", "sim"},
-    "control": {"model", "domain"},
+    "base": set(),
+    "model": {"base"},
+    "files": {"base"},
+    "domain": {"base", "model"},
+    "sim": {"base", "model", "domain"},
+    "hardware": {"base", "model", "domain", "files"},
+    "emulators": {"base", "model", "domain", "sim", "hardware"},
+    "harness": {"base", "model", "domain", "sim"},
+    "control": {"base", "model", "domain"},
 }
 # Rooms that run without ROS: no rclpy, no generated interfaces (rosidl), no launch.
-ROS_FREE = ("model", "files", "domain", "sim", "hardware", "emulators", "control")
+ROS_FREE = ("base", "model", "files", "domain", "sim", "hardware", "emulators", "control")
 ROS_MODULES = ("rclpy", "rosidl_runtime_py", "launch", "launch_ros", "rollflap_ros.msg", "rollflap_ros.srv")
 
 
@@ -83,7 +84,8 @@ def test_a_ros_free_room_never_imports_ros(room):
 
 
 def test_the_import_reader_sees_relative_and_from_package_imports():
-    assert "rollflap_ros.model.checks" in _imports(PACKAGE / "model" / "params.py")  # `from . import checks`
+    assert "rollflap_ros.model.kinematics" in _imports(PACKAGE / "model" / "maps.py")  # a relative import
+    assert "rollflap_ros.base.checks" in _imports(PACKAGE / "model" / "params.py")  # an absolute import
     assert "rollflap_ros.hardware.dynamixel" in _imports(PACKAGE / "hardware" / "dynamixel_backend.py")
     assert _room("rollflap_ros.sim.rig") == "sim" and _room("rollflap_ros.sim_node") == "top level"
     assert _room("numpy") is None

@@ -19,7 +19,7 @@ from collections import deque
 
 import numpy as np
 
-from rollflap_ros.model import checks
+from rollflap_ros.base import checks
 from rollflap_ros.model.identify import IdentificationError, RigRecording, identify
 from rollflap_ros.model.params import ModelParams
 
@@ -67,12 +67,10 @@ class OnlineIdentification:
                  min_judged: int = MIN_JUDGED) -> None:
         self.estimates = ModelParams(c_star=c_star, i_star=i_star, u_star=u_star)
         checks.positive("stroke_duration", stroke_duration, unit="s")
-        if not (isinstance(max_cycles, int) and max_cycles >= 1):
-            raise ValueError(f"max_cycles must be an integer >= 1, got {max_cycles!r}")
+        checks.integer("max_cycles", max_cycles, minimum=1)
         if outlier_ratio is not None:
             checks.positive("outlier_ratio", outlier_ratio, unit="")
-        if not (isinstance(min_judged, int) and min_judged >= 3):
-            raise ValueError(f"min_judged must be an integer >= 3, got {min_judged!r}")
+        checks.integer("min_judged", min_judged, minimum=3)
         self._duration = float(stroke_duration)
         self._cycles: deque[RigRecording] = deque(maxlen=max_cycles)
         self._outlier_ratio, self._min_judged = outlier_ratio, min_judged

@@ -15,6 +15,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from rollflap_ros.base import checks
+
 # Least unexplained roll step [rad] between two readings that counts as a re-centring (2.9 deg): well above encoder
 # noise (the HIL rig's 0.0005 rad) and the rounding of a rate over a 2 ms reading interval.
 RECENTRE_JUMP = 0.05
@@ -57,7 +59,7 @@ def recentring(*, t: ArrayLike, roll: ArrayLike, roll_rate: ArrayLike, wing_righ
         raise ValueError(f"t, roll, roll_rate, wing_right and wing_left must have one length, got "
                          f"{[a.size for a in (t, roll, rate, right, left)]}")
     if not (math.isfinite(jump) and jump > 0.0):
-        raise ValueError(f"jump must be a finite positive angle [rad], got {jump!r}")
+        checks.fail("jump", "a finite positive angle [rad]", jump)
     keep = np.isfinite(t) & np.isfinite(roll) & np.isfinite(rate)
     t, roll, rate = t[keep], roll[keep], rate[keep]
     rest = (np.abs(right[keep]) <= REST_POSE) & (np.abs(left[keep]) <= REST_POSE)

@@ -23,8 +23,8 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import brentq
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.stroke import ReturnStroke, Stroke
-from rollflap_ros.model import checks
 from rollflap_ros.model.plan import RollPlan
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.return_stroke import ReturnPlan, plan_return, predict

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rollflap_ros.base import checks
 from rollflap_ros.control.cycle import coast
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import ModelParams
@@ -37,21 +38,20 @@ def goal_settings(goal, *, tolerance: float, max_strokes: int, stroke_duration: 
     """
     target = float(goal.target_roll)
     if not math.isfinite(target):
-        raise ValueError(f"target_roll must be a finite number of rad, got {target!r}")
+        checks.fail("target_roll", "a finite number of rad", target)
     given = float(goal.tolerance)
     low, high = TOLERANCE_RANGE
     if given != 0.0 and not (low <= given <= high):
-        raise ValueError(f"tolerance must be 0 (the node's {tolerance:g} rad) or within [{low:g}, {high:g}] rad, "
-                         f"got {given!r}")
+        checks.fail("tolerance", f"0 (the node's {tolerance:g} rad) or within [{low:g}, {high:g}] rad", given)
     strokes = int(goal.max_strokes)
     low, high = MAX_STROKES_RANGE
     if strokes != 0 and not (low <= strokes <= high):
-        raise ValueError(f"max_strokes must be 0 (the node's {max_strokes}) or within [{low}, {high}], got {strokes}")
+        checks.fail("max_strokes", f"0 (the node's {max_strokes}) or within [{low}, {high}]", strokes)
     duration = float(goal.stroke_duration)
     low, high = STROKE_DURATION_RANGE
     if duration != 0.0 and not (low <= duration <= high):
-        raise ValueError(f"stroke_duration must be 0 (the node's {stroke_duration:g} s) or within [{low:g}, {high:g}] "
-                         f"s, got {duration!r}")
+        checks.fail("stroke_duration", f"0 (the node's {stroke_duration:g} s) or within [{low:g}, {high:g}] s",
+                    duration)
     return GoalSettings(target_roll=target, relative=bool(goal.relative), tolerance=given or tolerance,
                         max_strokes=strokes or max_strokes, stroke_duration=duration or stroke_duration)
 

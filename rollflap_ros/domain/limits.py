@@ -45,6 +45,8 @@ import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from rollflap_ros.base import checks
+
 # The rig's wing joint range [rad], down-stroke positive from the stroke-start pose: 10 deg of room above the start
 # pose, and 2.9 rad (166 deg: the largest sweep, 160 deg, plus 6) below it.
 WING_RANGE: tuple[float, float] = (math.radians(-10.0), 2.9)
@@ -74,7 +76,7 @@ class JointLimits:
         if not (_real(self.low) and _real(self.high) and self.low < self.high):
             raise ValueError(f"joint limits must be finite with low < high, got [{self.low}, {self.high}]")
         if self.max_speed is not None and not (_real(self.max_speed) and self.max_speed > 0.0):
-            raise ValueError(f"joint max_speed must be finite and > 0 rad/s or None, got {self.max_speed!r}")
+            checks.fail("joint max_speed", "finite and > 0 rad/s or None", self.max_speed)
 
     def clamp(self, value: float) -> float:
         """``value`` [rad] clamped into [low, high]."""
@@ -134,8 +136,7 @@ class SetpointLimiter:
 
     def __init__(self, *, joints: tuple[JointLimits, JointLimits], safe_pose: tuple[float, float] = (0.0, 0.0),
                  max_step_time: float = MAX_STEP_TIME) -> None:
-        if not (_real(max_step_time) and max_step_time > 0.0):
-            raise ValueError(f"SetpointLimiter: max_step_time must be finite and > 0 s, got {max_step_time!r}")
+        checks.positive("SetpointLimiter: max_step_time", max_step_time, unit="s")
         if len(joints) != 2 or len(safe_pose) != 2:
             raise ValueError("SetpointLimiter: needs (right, left) joints and safe pose")
         for joint, angle in zip(joints, safe_pose):
@@ -244,7 +245,7 @@ class SetpointLimiter:
                 raise ValueError("SetpointLimiter.limit: dt must be a finite number > 0 s, got None "
                                  "(a joint has a speed limit)")
         elif not (_real(dt) and dt > 0):
-            raise ValueError(f"SetpointLimiter.limit: dt must be a finite number > 0 s, got {dt!r}")
+            checks.fail("SetpointLimiter.limit: dt", "a finite number > 0 s", dt)
         values = (right, left)
         if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
             # One bad angle and the pair means nothing: both joints hold their last good angle.

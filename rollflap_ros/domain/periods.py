@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from rollflap_ros.model import checks
+from rollflap_ros.base import checks
 
 # Most periods a window sized by :meth:`PeriodStats.over` keeps (8 MB).
 MAX_CAPACITY = 1_000_000

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rollflap_ros.model import checks
+from rollflap_ros.base import checks
 from rollflap_ros.model.kinematics import (MAX_SWEEP, STROKE_DURATION_RANGE, return_kinks, return_motion,
                                           validate_profile, wing_motion)
 

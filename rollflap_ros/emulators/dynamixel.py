@@ -12,8 +12,8 @@ import argparse
 import struct
 from typing import Sequence
 
+from rollflap_ros.base import checks
 from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
-from rollflap_ros.model import checks
 from rollflap_ros.hardware import dynamixel
 from rollflap_ros.hardware.dynamixel import (ADDR_BUS_WATCHDOG, ADDR_GOAL_POSITION, ADDR_PRESENT_POSITION,
                                              ADDR_TORQUE_ENABLE, BROADCAST_ID, BUS_WATCHDOG_ERROR, BUS_WATCHDOG_MAX,
@@ -166,7 +166,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def build(args: argparse.Namespace) -> DynamixelEmulator:
     if len(set(args.ids)) != len(args.ids):
-        raise ValueError(f"--ids must be different IDs, got {args.ids}")
+        checks.fail("--ids", "different IDs", args.ids)
     for dxl_id in args.ids:
         checks.within("--ids", dxl_id, 0, dynamixel.MAX_ID)
     return DynamixelEmulator(port=args.port, ids=args.ids)

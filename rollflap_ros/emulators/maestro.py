@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 from typing import Sequence
 
+from rollflap_ros.base import checks
 from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import maestro
 from rollflap_ros.hardware.maestro import CommandParser, MaestroError, Op
-from rollflap_ros.model import checks
 
 __all__ = ["MaestroEmulator", "main"]
 

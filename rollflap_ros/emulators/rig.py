@@ -20,11 +20,11 @@ import math
 from collections import deque
 from typing import Sequence
 
+from rollflap_ros.base import checks
 from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.clock_map import ClockMap
 from rollflap_ros.hardware.riglink import ErrorCode, FrameReader, MsgType, Role, Status
-from rollflap_ros.model import checks
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, ModelParams
 from rollflap_ros.sim.rig import RigSimulator

@@ -19,12 +19,12 @@ servos were last sent, never a jump from the safe pose.
 from __future__ import annotations
 
 import abc
-import math
 import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Callable, ClassVar
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.limits import LimitedSetpoint
 from rollflap_ros.hardware.calibration import Calibration
 from rollflap_ros.hardware.serial_link import LinkState, SerialLink
@@ -144,7 +144,7 @@ class ServoBackend(abc.ABC):
         for what, value in (("handshake_timeout", handshake_timeout), ("silence_timeout", silence_timeout),
                             ("keepalive_period", keepalive_period)):
             if not value > 0:
-                raise ValueError(f"{type(self).__name__}: {what} must be > 0 s, got {value!r}")
+                checks.fail(f"{type(self).__name__}: {what}", "> 0 s", value)
         self.calibration = calibration
         self.limiter = calibration.limiter()
         self._handshake_timeout = handshake_timeout
@@ -296,8 +296,7 @@ class ServoBackend(abc.ABC):
         """
         target = self.calibration.safe_pose
         if speed is not None:
-            if not (math.isfinite(speed) and speed > 0.0):
-                raise ValueError(f"step_to_safe_pose: speed must be finite and > 0 rad/s, got {speed!r}")
+            checks.positive("step_to_safe_pose: speed", speed, unit="rad/s")
             step = speed * min(dt, self.limiter.max_step_time)
             target = tuple(q + min(max(goal - q, -step), step) for q, goal in zip(self.limiter.last, target))
         return self.send_setpoints(right=target[0], left=target[1], dt=dt, sample_time=sample_time)

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.limits import MAX_STEP_TIME, JointLimits, SetpointLimiter
 from rollflap_ros.files.errors import FileRefused
 from rollflap_ros.files.reading import read_text
@@ -210,20 +211,20 @@ def _pair(value: Any, key: str) -> tuple[float, float]:
 def _joint(name: str, raw: Any) -> JointCalibration:
     where = f"joints.{name}."
     if not isinstance(raw, Mapping):
-        raise ValueError(f"calibration: 'joints.{name}' must be a mapping")
+        checks.fail(f"calibration: 'joints.{name}'", "a mapping")
     channel = _integer(_require(raw, "channel", where), where + "channel")
     if channel < 0:
-        raise ValueError(f"calibration: '{where}channel' must be >= 0, got {channel}")
+        checks.fail(f"calibration: '{where}channel'", ">= 0", channel)
     scale = _number(_require(raw, "scale", where), where + "scale")
     if scale <= 0:
-        raise ValueError(f"calibration: '{where}scale' must be > 0 (use direction for the sign)")
+        checks.fail(f"calibration: '{where}scale'", "> 0 (use direction for the sign)")
     direction = _integer(_require(raw, "direction", where), where + "direction")
     if direction not in (1, -1):
-        raise ValueError(f"calibration: '{where}direction' must be +1 or -1, got {direction}")
+        checks.fail(f"calibration: '{where}direction'", "+1 or -1", direction)
     low, high = _pair(_require(raw, "limits", where), where + "limits")
     max_speed = _number(_require(raw, "max_speed", where), where + "max_speed")
     if max_speed <= 0:
-        raise ValueError(f"calibration: '{where}max_speed' must be > 0 rad/s, got {max_speed}")
+        checks.fail(f"calibration: '{where}max_speed'", "> 0 rad/s", max_speed)
     unknown = set(raw) - {"channel", "neutral", "scale", "direction", "limits", "max_speed"}
     if unknown:
         raise ValueError(f"calibration: unknown key(s) {_keys(unknown)} under 'joints.{name}'")
@@ -248,13 +249,13 @@ def calibration_from_dict(raw: Any) -> Calibration:
         Naming the offending key when anything is missing, of the wrong type or inconsistent.
     """
     if not isinstance(raw, Mapping):
-        raise ValueError("calibration: top level must be a mapping")
+        checks.fail("calibration: top level", "a mapping")
     backend = _require(raw, "backend", "")
     if backend not in BACKENDS:
         raise ValueError(f"calibration: 'backend' must be one of {BACKENDS}, got {_shown(backend)}")
     joints_raw = _require(raw, "joints", "")
     if not isinstance(joints_raw, Mapping):
-        raise ValueError("calibration: 'joints' must be a mapping")
+        checks.fail("calibration: 'joints'", "a mapping")
     unknown = set(joints_raw) - set(JOINT_NAMES)
     if unknown:
         raise ValueError(f"calibration: unknown joint(s) {_keys(unknown)}; expected {JOINT_NAMES}")

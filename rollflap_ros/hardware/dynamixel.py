@@ -19,6 +19,7 @@ import struct
 from dataclasses import dataclass
 from typing import Iterable, Mapping, Sequence
 
+from rollflap_ros.base import checks
 from rollflap_ros.hardware.crc import crc16
 
 __all__ = [
@@ -92,7 +93,7 @@ def check_baud(baud: int) -> int:
 
 def _id(value: int, *, broadcast: bool) -> int:
     if not isinstance(value, int) or not (0 <= value <= MAX_ID or (broadcast and value == BROADCAST_ID)):
-        raise ValueError(f"Dynamixel: ID must be 0..{MAX_ID}{' or 0xFE' if broadcast else ''}, got {value!r}")
+        checks.fail("Dynamixel: ID", f"0..{MAX_ID}{' or 0xFE' if broadcast else ''}", value)
     return value
 
 
@@ -143,7 +144,7 @@ def write_torque_enable(*, dxl_id: int, enable: bool) -> bytes:
 def write_bus_watchdog(*, dxl_id: int, units: int) -> bytes:
     """Write Bus Watchdog (address 98, 1 byte): ``units`` x 20 ms, 1..127; 0 turns it off and clears its error."""
     if isinstance(units, bool) or not isinstance(units, int) or not 0 <= units <= BUS_WATCHDOG_MAX:
-        raise ValueError(f"Dynamixel: Bus Watchdog must be an integer 0..{BUS_WATCHDOG_MAX} (x 20 ms), got {units!r}")
+        checks.fail("Dynamixel: Bus Watchdog", f"an integer 0..{BUS_WATCHDOG_MAX} (x 20 ms)", units)
     return write(dxl_id=dxl_id, address=ADDR_BUS_WATCHDOG, data=bytes((units,)))
 
 

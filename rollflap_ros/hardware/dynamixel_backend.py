@@ -20,6 +20,7 @@ import math
 import time
 from typing import Any
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.limits import LimitedSetpoint
 from rollflap_ros.hardware import dynamixel
 from rollflap_ros.hardware.backend import DeviceError, ServoBackend, Telemetry
@@ -66,10 +67,10 @@ class DynamixelBackend(ServoBackend):
     def __init__(self, *, reply_timeout: float = 0.005, bus_watchdog: float = 0.5, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         if not reply_timeout > 0:
-            raise ValueError(f"DynamixelBackend: reply_timeout must be > 0 s, got {reply_timeout!r}")
+            checks.fail("DynamixelBackend: reply_timeout", "> 0 s", reply_timeout)
         longest = dynamixel.BUS_WATCHDOG_MAX * dynamixel.BUS_WATCHDOG_UNIT
         if not (math.isfinite(bus_watchdog) and 0.0 <= bus_watchdog <= longest + 1e-9):
-            raise ValueError(f"DynamixelBackend: bus_watchdog must be within [0, {longest:g}] s, got {bus_watchdog!r}")
+            checks.fail("DynamixelBackend: bus_watchdog", f"within [0, {longest:g}] s", bus_watchdog)
         self._reply_timeout = reply_timeout
         self._watchdog_wanted = min(dynamixel.BUS_WATCHDOG_MAX,
                                     math.ceil(bus_watchdog / dynamixel.BUS_WATCHDOG_UNIT - 1e-9))

@@ -14,6 +14,7 @@ import enum
 from dataclasses import dataclass, field
 from typing import Sequence
 
+from rollflap_ros.base import checks
 from rollflap_ros.hardware.crc import crc7
 
 __all__ = [
@@ -73,13 +74,13 @@ _FIXED_DATA = {
 
 def _u14(value: int, what: str) -> bytes:
     if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= MAX_TARGET:
-        raise ValueError(f"Maestro: {what} must be an integer in 0..{MAX_TARGET}, got {value!r}")
+        checks.fail(f"Maestro: {what}", f"an integer in 0..{MAX_TARGET}", value)
     return bytes((value & 0x7F, (value >> 7) & 0x7F))
 
 
 def _channel(channel: int) -> int:
     if isinstance(channel, bool) or not isinstance(channel, int) or not 0 <= channel <= 23:
-        raise ValueError(f"Maestro: channel must be an integer in 0..23, got {channel!r}")
+        checks.fail("Maestro: channel", "an integer in 0..23", channel)
     return channel
 
 
@@ -103,9 +104,9 @@ class Encoder:
 
     def __post_init__(self) -> None:
         if self.protocol not in ("compact", "pololu"):
-            raise ValueError(f"Maestro: protocol must be 'compact' or 'pololu', got {self.protocol!r}")
+            checks.fail("Maestro: protocol", "'compact' or 'pololu'", self.protocol)
         if not 0 <= self.device_number <= 127:
-            raise ValueError(f"Maestro: device_number must be 0..127, got {self.device_number!r}")
+            checks.fail("Maestro: device_number", "0..127", self.device_number)
 
     def packet(self, op: Op, data: bytes = b"") -> bytes:
         """Frame one command: protocol header, data bytes, optional CRC-7."""
@@ -132,7 +133,7 @@ class Encoder:
     def set_acceleration(self, *, channel: int, acceleration: int) -> bytes:
         """Set Acceleration; in (0.25 us)/(10 ms)/(80 ms), 0..255, 0 = unlimited."""
         if not 0 <= acceleration <= 255:
-            raise ValueError(f"Maestro: acceleration must be 0..255, got {acceleration!r}")
+            checks.fail("Maestro: acceleration", "0..255", acceleration)
         return self.packet(Op.SET_ACCELERATION, bytes((_channel(channel),)) + _u14(acceleration, "acceleration"))
 
     def get_position(self, *, channel: int) -> bytes:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from rollflap_ros.base import checks
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.backend import DeviceError, ServoBackend, Telemetry
 from rollflap_ros.hardware.clock_map import ClockMap
@@ -55,7 +56,7 @@ class RigBackend(ServoBackend):
     def __init__(self, *, telemetry_rate_hz: int = 500, **kwargs: Any) -> None:
         super().__init__(**kwargs)
         if not isinstance(telemetry_rate_hz, int) or not 0 <= telemetry_rate_hz <= 10000:
-            raise ValueError(f"RigBackend: telemetry_rate_hz must be an integer 0..10000, got {telemetry_rate_hz!r}")
+            checks.fail("RigBackend: telemetry_rate_hz", "an integer 0..10000", telemetry_rate_hz)
         self._rate = telemetry_rate_hz
         self._reader = FrameReader()
         self._seq = 0

@@ -22,6 +22,7 @@ import struct
 from dataclasses import dataclass
 from typing import ClassVar, Union
 
+from rollflap_ros.base import checks
 from rollflap_ros.hardware.crc import crc16
 
 __all__ = [
@@ -96,7 +97,7 @@ class ErrorCode(enum.IntEnum):
 
 def _urad(value: float, what: str) -> int:
     if not math.isfinite(value):
-        raise ValueError(f"rig link: {what} must be finite, got {value!r}")
+        checks.fail(f"rig link: {what}", "finite", value)
     units = int(round(value * _MICRO))
     if not -(2**31) <= units < 2**31:
         raise ValueError(f"rig link: {what} = {value!r} does not fit int32 micro-units")
@@ -142,7 +143,7 @@ def host_time_us(*, seconds: float) -> int:
     wrap every 71.6 min and the host clock's arbitrary origin do not matter.
     """
     if not math.isfinite(seconds):
-        raise ValueError(f"rig link: host time must be finite, got {seconds!r}")
+        checks.fail("rig link: host time", "finite", seconds)
     return int(round(seconds * _MICRO)) & 0xFFFFFFFF
 
 

@@ -21,6 +21,8 @@ from typing import Callable
 
 import serial
 
+from rollflap_ros.base import checks
+
 __all__ = ["LOOPBACK_URL", "LinkState", "SerialLink", "check_port", "is_tty_device"]
 
 # The one URL a SerialLink can be asked for, by code (tests), never by a port name.
@@ -68,7 +70,7 @@ def check_port(port: str) -> None:
         says which.
     """
     if not isinstance(port, str) or not port:
-        raise ValueError("port must be a non-empty device path (e.g. /dev/ttyACM0)")
+        checks.fail("port", "a non-empty device path (e.g. /dev/ttyACM0)")
     scheme = _SCHEME.match(port)
     if scheme:
         raise ValueError(f"port {port!r} is a URL ({scheme.group(1)}://): only device paths are ports "
@@ -121,7 +123,7 @@ class SerialLink:
         if not self._loopback:
             check_port(port)
         if isinstance(baud, bool) or not isinstance(baud, int) or baud <= 0:
-            raise ValueError(f"SerialLink: baud must be a positive integer, got {baud!r}")
+            checks.fail("SerialLink: baud", "a positive integer", baud)
         if not 0 < backoff_initial <= backoff_max:
             raise ValueError("SerialLink: need 0 < backoff_initial <= backoff_max")
         self.port = port

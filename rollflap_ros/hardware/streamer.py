@@ -51,13 +51,13 @@ from typing import Callable
 
 import numpy as np
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.limits import LimitedSetpoint
 from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome, StrokeTicket
 from rollflap_ros.domain.periods import PeriodStats
 from rollflap_ros.hardware.backend import ServoBackend, Telemetry
 from rollflap_ros.hardware.serial_link import LinkState
 from rollflap_ros.hardware.stroke_player import Phase, StrokeEvent, StrokePlayer
-from rollflap_ros.model import checks
 
 __all__ = ["SetpointStreamer", "StreamStats", "TickReport"]
 

@@ -19,8 +19,8 @@ import math
 from collections import deque
 from dataclasses import dataclass, field
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.outcome import StrokeTicket
-from rollflap_ros.model import checks
 
 
 class Phase(str, enum.Enum):

@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from rollflap_ros.base import checks
+
 # Below this |w|/u the closed form cancels catastrophically (it subtracts two O(u³|w|) terms); its Taylor series
 # in (|w|/u)² is used instead. 12 terms leave a truncation error below 1e-25 relative there.
 _SERIES_RATIO = 0.1
@@ -30,7 +32,7 @@ def _validate_u(u: np.ndarray) -> None:
     if u.ndim == 0 and 0.0 <= float(u) < np.inf:
         return
     if not np.all(np.isfinite(u)) or np.any(u < 0.0):
-        raise ValueError(f"u must be finite and >= 0, got {u!r}")
+        checks.fail("u", "finite and >= 0", u)
 
 
 def _magnitude(a: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -118,8 +120,7 @@ def wing_torque_quadrature(*, w: ArrayLike, u: ArrayLike, n_stripes: int = 200) 
     numpy.ndarray
         τ*, same shape and sign convention as :func:`wing_torque`.
     """
-    if not isinstance(n_stripes, (int, np.integer)) or n_stripes < 1:
-        raise ValueError(f"n_stripes must be an integer >= 1, got {n_stripes!r}")
+    checks.integer("n_stripes", n_stripes, minimum=1)
     w = np.asarray(w, dtype=float)
     u = np.asarray(u, dtype=float)
     _validate_u(u)

@@ -14,7 +14,8 @@ from typing import Any, Callable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import checks
+from rollflap_ros.base import checks
+
 from .aero import wing_torque
 from .kinematics import validate_profile, wing_motion, wing_rate_on_branch
 from .params import ModelParams
@@ -161,7 +162,7 @@ def simulate(
 
     validate_profile(profile)
     if n_eval < 2:
-        raise ValueError(f"n_eval must be >= 2, got {n_eval!r}")
+        checks.fail("n_eval", ">= 2", n_eval)
     sweeps = (float(sweep_right), float(sweep_left))
     peaks = (float(peak_right), float(peak_left))
     _validate_strokes(tuple(map(np.asarray, sweeps)), tuple(map(np.asarray, peaks)))
@@ -342,8 +343,7 @@ def final_state(
         ψ(1) in rad and dψ/dτ(1) in rad per unit τ with the wings at rest, in the broadcast shape.
     """
     validate_profile(profile)
-    if not isinstance(n_steps, (int, np.integer)) or n_steps < 3:
-        raise ValueError(f"n_steps must be an integer >= 3, got {n_steps!r}")
+    checks.integer("n_steps", n_steps, minimum=3)
     arrays = np.broadcast_arrays(*(np.asarray(a, dtype=float) for a in (sweep_right, sweep_left, peak_right, peak_left)))
     _validate_strokes(tuple(arrays[:2]), tuple(arrays[2:]))
     shape = arrays[0].shape

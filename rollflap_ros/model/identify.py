@@ -63,6 +63,8 @@ from typing import Sequence
 import numpy as np
 from scipy import optimize, special
 
+from rollflap_ros.base import checks
+
 from .aero import wing_torque
 from .params import (BEARING_COULOMB_RANGE, BEARING_VISCOUS_RANGE, C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE,
                      ModelParams)
@@ -1606,16 +1608,15 @@ def identify(
     started = time.perf_counter()
     if not recordings:
         raise ValueError("give at least one recording")
-    if not (math.isfinite(u_star) and u_star >= 0.0):
-        raise ValueError(f"u_star must be finite and >= 0, got {u_star!r}")
-    if reference_duration is not None and not (math.isfinite(reference_duration) and reference_duration > 0.0):
-        raise ValueError(f"reference_duration must be finite and > 0 s, got {reference_duration!r}")
+    checks.non_negative("u_star", u_star)
+    if reference_duration is not None:
+        checks.positive("reference_duration", reference_duration, unit="s")
     if u_star > 0.0 and reference_duration is None:
         raise ValueError("u_star > 0 needs the reference_duration it is given at")
-    if i_star is not None and not (math.isfinite(i_star) and i_star >= 0.0):
-        raise ValueError(f"i_star must be finite and >= 0, got {i_star!r}")
+    if i_star is not None:
+        checks.non_negative("i_star", i_star)
     if not isinstance(fit_friction, (bool, np.bool_)):
-        raise ValueError(f"fit_friction must be True or False, got {fit_friction!r}")
+        checks.fail("fit_friction", "True or False", fit_friction)
 
     windows: list[StrokeWindow] = []
     for index, rec in enumerate(recordings):
@@ -1653,7 +1654,7 @@ def identify(
 
     if isinstance(initial, str):
         if initial not in ("regression", "default"):
-            raise ValueError(f"initial must be 'regression', 'default' or (C*, I*), got {initial!r}")
+            checks.fail("initial", "'regression', 'default' or (C*, I*)", initial)
         start = _regression_start(batch, u0, i_star) if initial == "regression" else None
         start = start or (1.0, 0.1 if i_star is None else i_star)
     else:

@@ -40,7 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import checks
+from rollflap_ros.base import checks
+
 from .kinematics import MAX_SWEEP, STROKE_DURATION_RANGE, validate_profile
 from .params import ModelParams
 from .plan import RollPlan
@@ -77,8 +78,7 @@ def trajectory_rate(*, stroke_duration: float, rate_hz: float, max_points: int =
         The rate in Hz that :meth:`RollPlan.sample` is to use: ``rate_hz`` when ``stroke_duration * rate_hz + 1 <=
         max_points``, else (max_points − 1) / stroke_duration (then exactly ``max_points`` samples).
     """
-    if not (isinstance(max_points, int) and max_points >= 2):
-        raise ValueError(f"max_points must be an integer >= 2, got {max_points!r}")
+    checks.integer("max_points", max_points, minimum=2)
     checks.positive("stroke_duration", stroke_duration, unit="s")
     checks.positive("rate_hz", rate_hz, unit="Hz")
     # sample() takes ceil(t_f · rate − 1e-9) + 1 points; the factor keeps rounding from adding one.
@@ -112,15 +112,14 @@ class PlannerLimits:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_sweep, (int, float)) and 0.0 < self.max_sweep <= MAX_SWEEP):
-            raise ValueError(f"max_sweep must be in (0, pi] rad, got {self.max_sweep!r}")
+            checks.fail("max_sweep", "in (0, pi] rad", self.max_sweep)
         if not (isinstance(self.peak_time_min, (int, float)) and 0.0 <= self.peak_time_min < 0.5):
-            raise ValueError(f"peak_time_min must be in [0, 0.5), got {self.peak_time_min!r}")
+            checks.fail("peak_time_min", "in [0, 0.5)", self.peak_time_min)
         checks.positive_or_none("max_wing_speed", self.max_wing_speed, unit="rad/s")
         checks.positive_or_none("max_wing_accel", self.max_wing_accel, unit="rad/s^2")
         shortest, longest = self.stroke_duration_range
         if not (math.isfinite(shortest) and math.isfinite(longest) and 0.0 < shortest <= longest):
-            raise ValueError(f"stroke_duration_range must be finite with 0 < shortest <= longest s, "
-                             f"got {self.stroke_duration_range!r}")
+            checks.fail("stroke_duration_range", "finite with 0 < shortest <= longest s", self.stroke_duration_range)
 
 
 @dataclass(frozen=True)
@@ -144,9 +143,8 @@ class PlannerPolicy:
     def __post_init__(self) -> None:
         validate_rule(self.rule)
         if not (isinstance(self.nominal_sweep, (int, float)) and 0.0 < self.nominal_sweep <= MAX_SWEEP):
-            raise ValueError(f"nominal_sweep must be in (0, pi] rad, got {self.nominal_sweep!r}")
-        if not isinstance(self.widen, bool):
-            raise ValueError(f"widen must be a bool, got {self.widen!r}")
+            checks.fail("nominal_sweep", "in (0, pi] rad", self.nominal_sweep)
+        checks.boolean("widen", self.widen)
 
 
 @dataclass(frozen=True)
@@ -236,19 +234,17 @@ class RollPlanner:
         build_queue_size: int = DEFAULT_BUILD_QUEUE,
     ) -> None:
         if not isinstance(params, ModelParams):
-            raise ValueError(f"params must be a ModelParams, got {params!r}")
+            checks.fail("params", "a ModelParams", params)
         validate_profile(profile)
         if not (isinstance(reference_duration, (int, float)) and math.isfinite(reference_duration)
                 and reference_duration > 0.0):
-            raise ValueError(f"reference_duration must be a finite number > 0 s, got {reference_duration!r}")
+            checks.fail("reference_duration", "a finite number > 0 s", reference_duration)
         if policy.nominal_sweep > limits.max_sweep:
             raise ValueError(f"policy.nominal_sweep ({math.degrees(policy.nominal_sweep):.1f} deg) must not exceed "
                              f"limits.max_sweep ({math.degrees(limits.max_sweep):.1f} deg)")
-        for name, value in (("cache_size", cache_size), ("build_queue_size", build_queue_size)):
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if not isinstance(background_builds, bool):
-            raise ValueError(f"background_builds must be a bool, got {background_builds!r}")
+        checks.integer("cache_size", cache_size, minimum=1)
+        checks.integer("build_queue_size", build_queue_size, minimum=1)
+        checks.boolean("background_builds", background_builds)
         self.params, self.profile, self.limits, self.policy = params, profile, limits, policy
         self.reference_duration = float(reference_duration)
         self.cache_size, self.build_queue_size, self.background_builds = cache_size, build_queue_size, background_builds

@@ -19,7 +19,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from . import checks
+from rollflap_ros.base import checks
 
 PROFILES = ("triangular", "smooth")
 # Stroke durations t_f [s] that any part of the package plans or flies: the planner answers a request outside this
@@ -33,7 +33,7 @@ MAX_SWEEP = math.pi
 def validate_profile(profile: str) -> str:
     """Return ``profile`` if it names a known family, else raise ValueError listing :data:`PROFILES`."""
     if profile not in PROFILES:
-        raise ValueError(f"profile must be one of {PROFILES}, got {profile!r}")
+        checks.fail("profile", f"one of {PROFILES}", profile)
     return profile
 
 
@@ -150,7 +150,7 @@ def wing_motion(
     checks.all_non_negative("sweep", sweep, unit="rad")
     checks.fractions("peak", peak)
     if np.any((tau < 0.0) | (tau > 1.0)):
-        raise ValueError("tau must be in [0, 1]")
+        checks.fail("tau", "in [0, 1]")
     rising = tau < peak
     angle, rate, accel = wing_motion_on_branch(profile=profile, sweep=sweep, peak=peak, tau=tau, rising=rising)
     # The falling branch of p = 1 is the single point τ = 1, where the wing has stopped.

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from tqdm import tqdm
 
-from . import checks
+from rollflap_ros.base import checks
+
 from .kinematics import validate_profile
 from .params import ModelParams
 from .zero_momentum import DEFAULT_N_SCAN, solve_peak_times, validate_rule
@@ -85,7 +86,7 @@ class FeasibleBoundary:
 def _validate_sweep_grid(resolution: float, max_sweep: float) -> None:
     checks.positive("max_sweep", max_sweep, unit="rad")
     if not (math.isfinite(resolution) and 0.0 < resolution <= max_sweep):
-        raise ValueError(f"resolution must be in (0, max_sweep] rad, got {resolution!r}")
+        checks.fail("resolution", "in (0, max_sweep] rad", resolution)
 
 
 def roll_map(

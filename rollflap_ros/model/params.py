@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields, replace
 
-from . import checks
+from rollflap_ros.base import checks
 
 # What the nodes accept for C*, I* and U (their ROS parameters' ranges, and where `rollflap identify` clips the
 # parameter file it writes): beyond them the planner's tables and the sim's physics are not checked.

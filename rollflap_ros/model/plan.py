@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rollflap_ros.base import checks
+
 from .kinematics import wing_motion
 from .params import ModelParams
 
@@ -76,7 +78,7 @@ class RollPlan:
             accelerations [rad/s²], all down-stroke positive.
         """
         if not (isinstance(rate_hz, (int, float)) and math.isfinite(rate_hz) and rate_hz > 0.0):
-            raise ValueError(f"rate_hz must be a finite number > 0, got {rate_hz!r}")
+            checks.fail("rate_hz", "a finite number > 0", rate_hz)
         if not self.has_stroke:
             raise ValueError(f"the plan has no stroke to sample: {self.reason}")
         n = max(2, math.ceil(self.stroke_duration * rate_hz - 1e-9) + 1)

@@ -31,7 +31,8 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import brentq
 
-from . import checks
+from rollflap_ros.base import checks
+
 from .aero import wing_torque_scalar
 from .dynamics import rk4_momentum_step
 from .kinematics import MAX_SWEEP, STROKE_DURATION_RANGE, return_kinks, return_motion, validate_profile

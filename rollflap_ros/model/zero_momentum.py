@@ -22,6 +22,8 @@ from numpy.typing import ArrayLike
 from scipy.optimize import brentq
 from scipy.optimize.elementwise import find_root
 
+from rollflap_ros.base import checks
+
 from .dynamics import DEFAULT_N_STEPS, final_state, simulate
 from .kinematics import validate_profile
 from .params import ModelParams
@@ -35,7 +37,7 @@ _X_TOL = 1e-9
 def validate_rule(rule: str) -> str:
     """Return ``rule`` if known, else raise ValueError listing :data:`RULES`."""
     if rule not in RULES:
-        raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
+        checks.fail("rule", f"one of {RULES}", rule)
     return rule
 
 
@@ -53,7 +55,7 @@ def peaks_from_rule(*, rule: str, x: ArrayLike) -> tuple[np.ndarray, np.ndarray]
 
 def _validate_peak_min(peak_min: float) -> None:
     if not (0.0 <= peak_min < 0.5):
-        raise ValueError(f"peak_min must be in [0, 0.5), got {peak_min!r}")
+        checks.fail("peak_min", "in [0, 0.5)", peak_min)
 
 
 @dataclass(frozen=True)
@@ -135,8 +137,7 @@ def solve_peak_times(
     validate_profile(profile)
     validate_rule(rule)
     _validate_peak_min(peak_min)
-    if not isinstance(n_scan, (int, np.integer)) or n_scan < 2:
-        raise ValueError(f"n_scan must be an integer >= 2, got {n_scan!r}")
+    checks.integer("n_scan", n_scan, minimum=2)
     sweep_r, sweep_l = np.broadcast_arrays(np.asarray(sweep_right, dtype=float), np.asarray(sweep_left, dtype=float))
     shape = sweep_r.shape
     sweep_r, sweep_l = sweep_r.ravel(), sweep_l.ravel()

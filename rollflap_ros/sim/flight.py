@@ -66,10 +66,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rollflap_ros.base import checks
 from rollflap_ros.domain.limits import JointLimits, SetpointLimiter
 from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, SUPERSEDED, StrokeOutcome, StrokeTicket
 from rollflap_ros.domain.stroke import ReturnStroke, Stroke
-from rollflap_ros.model import checks
 from rollflap_ros.sim.rig import RigSimulator
 from rollflap_ros.sim.servo import IdealServo
 
@@ -164,15 +164,14 @@ class RigFlight:
     def __post_init__(self) -> None:
         if self.max_queued is not None and not (
                 isinstance(self.max_queued, int) and not isinstance(self.max_queued, bool) and self.max_queued >= 1):
-            raise ValueError(f"max_queued must be an int >= 1 or None, got {self.max_queued!r}")
+            checks.fail("max_queued", "an int >= 1 or None", self.max_queued)
         self._check_mode(trial_from_rest=self.trial_from_rest, preposition_speed=self.preposition_speed,
                          settle_time=self.settle_time)
         self.limiter = _limiter(self.limits)
 
     @staticmethod
     def _check_mode(*, trial_from_rest: bool, preposition_speed: float, settle_time: float) -> None:
-        if not isinstance(trial_from_rest, bool):
-            raise ValueError(f"trial_from_rest must be a bool, got {trial_from_rest!r}")
+        checks.boolean("trial_from_rest", trial_from_rest)
         checks.positive("preposition_speed", preposition_speed, unit="rad/s")
         checks.non_negative("settle_time", settle_time, unit="s")
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from rollflap_ros.model import checks
+from rollflap_ros.base import checks
 from rollflap_ros.model.aero import wing_torque_scalar
 from rollflap_ros.model.dynamics import rk4_momentum_step
 from rollflap_ros.model.params import ModelParams

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections import deque
 
-from rollflap_ros.model import checks
+from rollflap_ros.base import checks
 
 
 class IdealServo:

@@ -8,8 +8,13 @@ Use them at the top of a constructor or function, one call per argument::
 
 The scalar checks return the value, so a check can stand in an assignment. The array checks (``all_*``,
 :func:`fractions`) test every element and leave the value out of the message (an array may be large). Bools are not
-numbers here: ``True`` is refused wherever a number is asked for. Everything in the package that takes a number from
-outside checks it with these, so a bad argument reads the same wherever it is refused.
+numbers here: ``True`` is refused wherever a number (or an integer) is asked for, and only a bool passes
+:func:`boolean`. A requirement none of the checks states is refused with :func:`fail`, which words it the same way::
+
+    if not 0.0 < max_sweep <= MAX_SWEEP:
+        checks.fail("max_sweep", "in (0, pi] rad", max_sweep)
+
+so a bad argument reads the same wherever in the package it is refused.
 """
 from __future__ import annotations
 
@@ -80,6 +85,58 @@ def fraction(name: str, value: float) -> float:
     [0, 1] (fraction of the stroke)"."""
     if not (_is_real(value) and 0.0 <= value <= 1.0):
         fail(name, "in [0, 1] (fraction of the stroke)", value)
+    return value
+
+
+def integer(name: str, value: int, *, minimum: int) -> int:
+    """``value`` if it is an integer >= ``minimum``, else ValueError "<name> must be an integer >= <minimum>".
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, as the message shows it.
+    value : int
+        The argument: a Python or NumPy integer (a bool is not one).
+    minimum : int
+        The smallest value accepted (a count, so no unit).
+
+    Returns
+    -------
+    int
+        ``value``, unchanged.
+
+    Raises
+    ------
+    ValueError
+        ``value`` is not an integer, is a bool, or is below ``minimum``.
+    """
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_)) and value >= minimum):
+        fail(name, f"an integer >= {minimum}", value)
+    return value
+
+
+def boolean(name: str, value: bool) -> bool:
+    """``value`` if it is a bool, else ValueError "<name> must be a bool".
+
+    Parameters
+    ----------
+    name : str
+        The argument's name, as the message shows it.
+    value : bool
+        The argument: ``True`` or ``False`` (not 0, 1 or a NumPy bool).
+
+    Returns
+    -------
+    bool
+        ``value``, unchanged.
+
+    Raises
+    ------
+    ValueError
+        ``value`` is not a bool.
+    """
+    if not isinstance(value, bool):
+        fail(name, "a bool", value)
     return value
 
 
