@@ -418,7 +418,8 @@ class TrialRecord:
 
     Angles [deg] in the ``_deg`` fields, ``final_roll_rate`` and ``predicted_roll_rate`` [rad/s]; NaN (null in JSON,
     empty in CSV) where there is no value (``requested_roll_deg`` of an open-loop stroke, the roll of a stroke that
-    was not flown).
+    was not flown). ``timing_ok`` and ``max_setpoint_gap`` [s] are the StrokeResult's (was the stroke played on time;
+    None and NaN when no result came).
     """
 
     trial_id: str
@@ -445,6 +446,8 @@ class TrialRecord:
     setpoints_rate_limited: int = 0
     max_wing_tracking_error_deg: float = math.nan
     servo_model: str = ""
+    timing_ok: bool | None = None
+    max_setpoint_gap: float = math.nan
     run: int = 1
     recording: str = ""
 
@@ -462,6 +465,7 @@ CSV_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(TrialRecord))
 _INT_FIELDS = {"index", "repeat", "command_id", "setpoints_rejected", "setpoints_clamped", "setpoints_rate_limited",
                "run"}
 _STR_FIELDS = {"trial_id", "kind", "status", "reason", "servo_model", "recording"}
+_BOOL_FIELDS = {"feasible", "timing_ok"}
 
 
 def _csv_text(value: Any) -> str:
@@ -515,9 +519,9 @@ def _cell(text: str, name: str, where: str) -> Any:
         if not re.fullmatch(r"-?[0-9]{1,19}", text):
             raise PlanError(f"{where}: column {name} must be a whole number, got {shown(text)}")
         return int(text)
-    if name == "feasible":
+    if name in _BOOL_FIELDS:
         if text not in ("", "true", "false"):
-            raise PlanError(f"{where}: column feasible must be true, false or empty, got {shown(text)}")
+            raise PlanError(f"{where}: column {name} must be true, false or empty, got {shown(text)}")
         return None if text == "" else text == "true"
     if text == "":
         return math.nan

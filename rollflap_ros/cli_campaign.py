@@ -123,6 +123,7 @@ def _record(trial: Trial, exchange: Any, *, run: int, recording: str, status: st
         record.setpoints_rejected = int(result.setpoints_rejected)
         record.setpoints_clamped = int(result.setpoints_clamped)
         record.setpoints_rate_limited = int(result.setpoints_rate_limited)
+        record.timing_ok, record.max_setpoint_gap = bool(result.timing_ok), float(result.max_setpoint_gap)
     return record
 
 

@@ -60,7 +60,9 @@ each cycle is planned for the state the controller's model predicts a lead of ri
 measurement, and published when roll_state reaches that time less the rig's measured start delay; a plan that misses
 its start is planned again, at most 3 times. The samples of each cycle, from just before its wings move to just after
 its result, are what the estimator is given; the fit runs before the next measurement, and leaves out a cycle whose
-samples the model cannot explain (``cycles_left_out`` in /diagnostics, and a warning).
+samples the model cannot explain (``cycles_left_out`` in /diagnostics, and a warning). A cycle whose StrokeResult
+says it was not played on time (``timing_ok`` false: the host's stream stalled) is counted (``cycles_late``) and
+warned about, and stays in the fit: its samples are the measured wings and roll, a true record of the bent stroke.
 
 Speed limit. Every return the controller plans obeys the planner's ``max_wing_speed`` (0: none), read from the
 planner (``<planner_node>/get_parameters``) before a goal's first cycle: one source for the down-stroke's sweep cap and the
@@ -273,7 +275,7 @@ class ControllerNode(Node):
         self._counts = dict.fromkeys(("goals_accepted", "goals_succeeded", "goals_aborted", "goals_canceled",
                                       "goals_preempted", "goals_malformed", "strokes_flown", "planner_updates",
                                       "planner_updates_refused", "internal_errors", "goals_rejected",
-                                      "results_ignored"), 0)
+                                      "results_ignored", "cycles_late"), 0)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
@@ -661,6 +663,13 @@ class ControllerNode(Node):
                                    wing_left=flight[:, 2])
         with self._cond:
             window = [s for s in self._samples if begin <= s.t <= fresh.t and math.isfinite(s.roll)]
+        if not result.timing_ok:
+            # The rig was sent a bent stroke: the cycle did not fly as planned. Its samples stay in the fit: they are
+            # what the wings and the body did, measured (roll_state), which is what the fit needs.
+            with self._cond:
+                self._counts["cycles_late"] += 1
+            self.get_logger().warning(f"cycle {command_id}: not played on time (a setpoint gap of "
+                                      f"{result.max_setpoint_gap * 1e3:.1f} ms): it did not fly as planned")
         if len(window) >= 2:
             columns = np.array([(s.t, s.roll, s.wing_right, s.wing_left, s.roll_rate) for s in window])
             try:

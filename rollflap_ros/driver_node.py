@@ -46,7 +46,7 @@ from rollflap_ros.hardware.dynamixel_backend import DynamixelBackend, bus_watchd
 from rollflap_ros.hardware.maestro_backend import MaestroBackend
 from rollflap_ros.hardware.rig_backend import RigBackend
 from rollflap_ros.hardware.serial_link import LinkState, check_port
-from rollflap_ros.hardware.streamer import SetpointStreamer
+from rollflap_ros.hardware.streamer import SetpointStreamer, timing_problem
 from rollflap_ros.hardware.stroke_player import StrokePlayer
 from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
                                    ticket_from_msg)
@@ -398,7 +398,9 @@ class DriverNode(LifecycleNode):
         elif backend.estopped:
             level, message = DiagnosticStatus.ERROR, "e-stop latched: servos cut, activate the driver to resume"
         elif streamer.active:
-            level, message = DiagnosticStatus.OK, "streaming"
+            late = timing_problem(stream, stream_rate=self._values["stream_rate"], gap_budget=streamer.gap_budget)
+            level, message = (DiagnosticStatus.WARN, f"streaming late: {late}") if late else (DiagnosticStatus.OK,
+                                                                                               "streaming")
         else:
             level, message = DiagnosticStatus.OK, "parking" if streamer.parking else "connected, inactive"
         counts = dict(self._counts)
@@ -408,6 +410,9 @@ class DriverNode(LifecycleNode):
                   "period_jitter_p99_s": f"{stream.period_jitter_p99_s:.6f}",
                   "telemetry_age_s": f"{stream.telemetry_age_s:.4f}",
                   "profile_latency_max_s": f"{stream.profile_latency_max_s:.6f}",
+                  "max_period_s": f"{stream.max_period_s:.6f}",
+                  "gap_budget_s": f"{streamer.gap_budget:.6f}",
+                  "strokes_late": len(stream.late_strokes),
                   "link_down": stats.link_state != LinkState.CONNECTED.value,
                   "feedback": "measured" if backend.provides_feedback else "commanded",
                   "phase": streamer.phase.value,

@@ -115,7 +115,8 @@ def result_msg(outcome: StrokeOutcome, *, servo_model: str) -> StrokeResult:
                         max_wing_tracking_error=outcome.max_wing_tracking_error, servo_model=servo_model,
                         setpoints_rejected=outcome.setpoints_rejected, setpoints_clamped=outcome.setpoints_clamped,
                         setpoints_rate_limited=outcome.setpoints_rate_limited,
-                        return_roll=outcome.return_roll, return_roll_rate=outcome.return_roll_rate)
+                        return_roll=outcome.return_roll, return_roll_rate=outcome.return_roll_rate,
+                        timing_ok=bool(outcome.timing_ok), max_setpoint_gap=float(outcome.max_setpoint_gap))
 
 
 def refused_msg(profile: DownstrokeProfile, *, reason: str, servo_model: str) -> StrokeResult:
@@ -124,7 +125,7 @@ def refused_msg(profile: DownstrokeProfile, *, reason: str, servo_model: str) ->
                         requested_roll=profile.requested_roll, predicted_roll=profile.predicted_roll,
                         flown_roll=math.nan, roll_error=math.nan, final_roll_rate=math.nan,
                         max_wing_tracking_error=math.nan, servo_model=servo_model, return_roll=math.nan,
-                        return_roll_rate=math.nan)
+                        return_roll_rate=math.nan, timing_ok=False, max_setpoint_gap=math.nan)
 
 
 def publish_result(publisher, msg: StrokeResult, *, stamp, logger) -> None:

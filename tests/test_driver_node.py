@@ -14,12 +14,16 @@ from sensor_msgs.msg import JointState
 
 from faults.support_faults import DeviceProcess
 from hil.driver_client import DriverClient, driver_args
+from rollflap_ros.driver_node import DRIVER_PARAMS
 from rollflap_ros.emulators.dynamixel import DynamixelEmulator
 from rollflap_ros.emulators.maestro import MaestroEmulator
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.hardware.maestro import MaestroError
 from rollflap_ros.msg import DownstrokeProfile
 from support import REPO
+
+# The driver's shipped stream rate [Hz]: every driver here runs with it.
+STREAM_RATE = next(spec.default for spec in DRIVER_PARAMS if spec.name == "stream_rate")
 
 pytestmark = pytest.mark.ros
 CAL_DIR = REPO / "launch_scripts" / "calibration"
@@ -172,7 +176,8 @@ def test_lifecycle_stream_watchdog_unplug_estop_deactivate(start_driver, backend
         # until the device has it (what an operator's teleop does), however long the reconnect takes.
         assert stream_until(driver, 0.3, 0.2, lambda: max(abs(a - b) for a, b in zip(angles(emu), (0.3, 0.2))) < 0.01,
                             timeout=10.0), (angles(emu), driver.diag())
-        assert driver.wait(lambda: driver.diag()[0] == 0 and int(driver.diag()[2]["reconnects"]) >= 1, 3.0)
+        # Back to OK, or WARN when the stream ran late in the window (the timing, not the link): never ERROR.
+        assert driver.wait(lambda: driver.diag()[0] in (0, 1) and int(driver.diag()[2]["reconnects"]) >= 1, 3.0)
         level, message, values = driver.diag()
         # Behaviour, not a wall-clock rate (rates: bench/bench_driver.py): setpoints went out and a rate is reported.
         assert int(values["frames_sent"]) > 50 and float(values["achieved_rate_hz"]) > 0.0, values
@@ -399,6 +404,13 @@ def test_dynamixel_strokes_report_the_measured_tracking_error(start_driver, tmp_
         assert result is not None and result.status == "flown", result
         # The servos lag by a few ms at up to 2.5 rad/s: a measured error of some thousandths of a rad.
         assert 0.0005 < result.max_wing_tracking_error < 0.1, (result, driver.diag())
+        # Its timing, whatever the machine's load: the largest gap between two of its setpoints (at least one stream
+        # period, 0.4 s at most), and timing_ok exactly when that is within the budget /diagnostics states (a Dynamixel
+        # bus moves as each setpoint arrives: three stream periods).
+        budget = float(driver.diag_value("gap_budget_s"))
+        assert budget == pytest.approx(3 / STREAM_RATE, rel=1e-5), driver.diag()
+        assert 0.9 / STREAM_RATE <= result.max_setpoint_gap <= 0.4, result
+        assert result.timing_ok == (result.max_setpoint_gap <= budget), result
         assert driver.transition("deactivate") and driver.transition("cleanup")
         for _, goals in emu.received():
             for joint in cal.joints:

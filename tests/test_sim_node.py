@@ -98,6 +98,7 @@ def test_a_profile_flown_with_ideal_servos_ends_at_the_predicted_roll_with_the_m
     result = rig.fly(profile)
     assert result.command_id == 5 and result.servo_model == "ideal"
     assert result.status == "flown" and result.reason == ""
+    assert result.timing_ok is True and result.max_setpoint_gap == 0.0  # the sim plays a stroke on its own clock
     assert abs(math.degrees(result.flown_roll - profile.predicted_roll)) <= 0.05
     assert abs(result.final_roll_rate) <= 0.05  # rad/s; peak roll rates in this stroke are ~10 rad/s
     assert result.roll_error == pytest.approx(result.flown_roll - result.predicted_roll)

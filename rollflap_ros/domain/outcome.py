@@ -36,6 +36,12 @@ class StrokeOutcome:
     ``status`` is one of FLOWN, INTERRUPTED, REFUSED, SUPERSEDED, with ``reason`` saying why when not FLOWN.
     ``return_roll`` is the roll the return stroke after it added (from the down-stroke's end) and
     ``return_roll_rate`` the roll rate when the return ended; NaN when the rig flew no return.
+
+    Timing: ``max_setpoint_gap`` [s] is the largest gap between two consecutive setpoints the host sent for the
+    stroke (first to last, its return included; 0.0 where the rig plays the stroke on its own clock, as the sim
+    does), and ``timing_ok`` whether the stroke was played on time: every gap within the rig's budget
+    (:attr:`~rollflap_ros.hardware.streamer.SetpointStreamer.gap_budget`). A stroke that never started has NaN and
+    False: nothing of it was played.
     """
 
     ticket: StrokeTicket
@@ -49,12 +55,15 @@ class StrokeOutcome:
     reason: str = ""
     return_roll: float = math.nan
     return_roll_rate: float = math.nan
+    timing_ok: bool = True
+    max_setpoint_gap: float = 0.0
 
     @classmethod
     def not_flown(cls, *, ticket: StrokeTicket, status: str, reason: str) -> "StrokeOutcome":
-        """The outcome of a stroke that never started (REFUSED, SUPERSEDED): NaN roll, no setpoints."""
+        """The outcome of a stroke that never started (REFUSED, SUPERSEDED): NaN roll, no setpoints, not played."""
         return cls(ticket=ticket, flown_roll=math.nan, final_roll_rate=math.nan, max_wing_tracking_error=math.nan,
-                   setpoints_rejected=0, setpoints_clamped=0, status=status, reason=reason)
+                   setpoints_rejected=0, setpoints_clamped=0, status=status, reason=reason, timing_ok=False,
+                   max_setpoint_gap=math.nan)
 
     @property
     def roll_error(self) -> float:

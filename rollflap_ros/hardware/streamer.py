@@ -35,6 +35,14 @@ What becomes of each stroke (:class:`~rollflap_ros.domain.outcome.StrokeOutcome`
   stroke spans two sessions (the roll encoder restarted with the device).
 * REFUSED: it had not started when the e-stop, deactivation or close dropped it.
 
+Timing: every outcome carries ``max_setpoint_gap`` [s], the largest gap between two consecutive setpoints sent for
+the stroke (from its first to the last of its return, the host clock), and ``timing_ok``, whether every gap was
+within :attr:`SetpointStreamer.gap_budget` (the backend's ``playout_delay`` or three stream periods, whichever is
+larger: a rig-link device plays each setpoint ``playout_delay`` after its sample time and so absorbs a gap up to that;
+a Maestro or Dynamixel bus moves the servos as each setpoint arrives). A late tick samples the stroke late, so a
+gap beyond the budget means the servos were sent a bent stroke; the outcome says so, whatever its status. The stream's
+own rate and the strokes released not ``timing_ok`` are in :meth:`SetpointStreamer.take_stats`.
+
 Counting (:class:`~rollflap_ros.domain.limits.SetpointLimiter`, per pair): a streamed pair counts once, when it
 arrives (:meth:`stream`: rejected or clamped, as the sim's check counts it), and at most once as rate-limited, at
 the first of its re-sends that the speed limit shortens; a held pair re-sent at every tick does not count again. A
@@ -59,7 +67,10 @@ from rollflap_ros.hardware.backend import ServoBackend, Telemetry
 from rollflap_ros.hardware.serial_link import LinkState
 from rollflap_ros.hardware.stroke_player import Phase, StrokeEvent, StrokePlayer
 
-__all__ = ["SetpointStreamer", "StreamStats", "TickReport"]
+__all__ = ["RATE_WARN_SHARE", "SetpointStreamer", "StreamStats", "TickReport", "timing_problem"]
+
+# A stream whose achieved rate over a statistics window falls below this share of its nominal rate is late.
+RATE_WARN_SHARE = 0.9
 
 # The limiter needs dt > 0; two ticks on the same clock reading must not stop the stream.
 _MIN_DT = 1e-4
@@ -124,12 +135,19 @@ class StreamStats:
         no stroke started in the window.
     telemetry_age_s
         Time since the latest telemetry arrived, s; NaN if none has.
+    max_period_s
+        Longest tick period, s; NaN if no period.
+    late_strokes
+        Command ids of the strokes released in the window that were not ``timing_ok`` (a setpoint gap beyond
+        :attr:`SetpointStreamer.gap_budget`), oldest first, with the largest gap of each [s].
     """
 
     achieved_rate_hz: float
     period_jitter_p99_s: float
     profile_latency_max_s: float
     telemetry_age_s: float
+    max_period_s: float = math.nan
+    late_strokes: tuple[tuple[int, float], ...] = ()
 
 
 @dataclass
@@ -138,8 +156,9 @@ class _Book:
 
     ``started`` [s, host clock]: the sample time of its first setpoint; the stroke's (nonfinite, clamp, rate-limit)
     ``counts`` at the start; the device ``session`` and link ``disconnects`` it started in; ``max_error`` [rad] the
-    largest tracking error so far (NaN until a measured sample); ``returning`` while its return flies; once finished
-    (after its return, if any), ``due`` [s] and the ``end_counts``.
+    largest tracking error so far (NaN until a measured sample); ``last_sent`` and ``max_gap`` [s]: the sample time
+    of its latest setpoint and the largest gap between two of its setpoints so far; ``returning`` while its return
+    flies; once finished (after its return, if any), ``due`` [s] and the ``end_counts``.
     """
 
     ticket: StrokeTicket
@@ -148,6 +167,8 @@ class _Book:
     session: int
     disconnects: int
     max_error: float = math.nan
+    last_sent: float = math.nan
+    max_gap: float = 0.0
     returning: bool = False
     due: float = math.inf
     end_counts: tuple[int, int, int] | None = None
@@ -174,21 +195,30 @@ class SetpointStreamer:
         lower of the two joints'), so the limiter never has to shorten these steps.
     clock
         Monotonic clock, s: stamps the moment a stroke's first setpoint has been written, for the latency figure.
+    gap_budget
+        Largest gap between two setpoints of a stroke that still plays it on time, s (> 0); None for
+        ``max(backend.playout_delay, 3 * period)``.
 
     Attributes
     ----------
+    gap_budget
+        The budget in use, s: a stroke with a larger gap between two of its setpoints is not ``timing_ok``.
     inputs_rejected
         Streamed setpoint pairs with a non-finite angle (:meth:`stream`), active or not; while active each is also
         counted once by the limiter (rejected), which holds both joints' last good angles whenever it is re-sent.
     """
 
     def __init__(self, *, backend: ServoBackend, player: StrokePlayer, period: float, result_delay: float,
-                 park_speed: float | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+                 park_speed: float | None = None, clock: Callable[[], float] = time.monotonic,
+                 gap_budget: float | None = None) -> None:
         checks.positive("SetpointStreamer: period", period, unit="s")
+        if gap_budget is not None:
+            checks.positive("SetpointStreamer: gap_budget", gap_budget, unit="s")
         checks.non_negative("SetpointStreamer: result_delay", result_delay, unit="s")
         if park_speed is not None:
             checks.positive("SetpointStreamer: park_speed", park_speed, unit="rad/s")
         self.backend = backend
+        self.gap_budget = gap_budget if gap_budget is not None else max(backend.playout_delay, 3.0 * period)
         self._player = player
         self._period = period
         self._result_delay = result_delay
@@ -203,6 +233,7 @@ class SetpointStreamer:
         self._cut: list[StrokeOutcome] = []  # interrupted between ticks, released by the next tick
         self._periods = PeriodStats()  # every tick period since the last take_stats
         self._latencies: list[float] = []
+        self._late: list[tuple[int, float]] = []  # (command id, largest gap [s]) released not timing_ok, this window
         # The setpoints sent, newest last: (host time the device plays it [s]: its sample time plus the backend's
         # playout delay, right, left [rad], the strokes under way then); each measured frame is compared with the one
         # the device was playing at the instant the frame describes.
@@ -411,6 +442,11 @@ class SetpointStreamer:
             # Watchdog (active) or parking (inactive): a slow step towards the safe pose, never a fling.
             speed = self._safe_pose_speed(self._park_speed if self._active else self._park_speed_now)
             sent = backend.step_to_safe_pose(dt=dt, speed=speed, sample_time=now)
+        if self._flying is not None:  # a setpoint of the flying stroke (or of its return)
+            book = self._flying
+            if math.isfinite(book.last_sent):
+                book.max_gap = max(book.max_gap, now - book.last_sent)
+            book.last_sent = now
         for event in events:
             if event.kind == "started":
                 arrival = self._arrivals.pop(id(event.ticket), None)
@@ -533,8 +569,17 @@ class SetpointStreamer:
             outcomes.append(StrokeOutcome(
                 ticket=book.ticket, flown_roll=flown, final_roll_rate=rate, max_wing_tracking_error=book.max_error,
                 setpoints_rejected=rejected, setpoints_clamped=clamped, setpoints_rate_limited=rate_limited,
-                status=FLOWN, return_roll=return_roll, return_roll_rate=return_rate))
+                status=FLOWN, return_roll=return_roll, return_roll_rate=return_rate,
+                **self._timing(book)))
         return tuple(outcomes)
+
+    def _timing(self, book: _Book) -> dict:
+        """The outcome's timing fields (``timing_ok``, ``max_setpoint_gap``) of a closed book; a late one is kept
+        for :meth:`take_stats`."""
+        on_time = book.max_gap <= self.gap_budget
+        if not on_time:
+            self._late.append((book.ticket.command_id, book.max_gap))
+        return {"timing_ok": on_time, "max_setpoint_gap": book.max_gap}
 
     def _interrupted(self, book: _Book, *, reason: str, same_session: bool) -> StrokeOutcome:
         book.closed = True
@@ -543,7 +588,8 @@ class SetpointStreamer:
         return StrokeOutcome(
             ticket=book.ticket, flown_roll=flown, final_roll_rate=rate, max_wing_tracking_error=book.max_error,
             setpoints_rejected=rejected, setpoints_clamped=clamped, setpoints_rate_limited=rate_limited,
-            status=INTERRUPTED, reason=reason, return_roll=return_roll, return_roll_rate=return_rate)
+            status=INTERRUPTED, reason=reason, return_roll=return_roll, return_roll_rate=return_rate,
+            **self._timing(book))
 
     def _measured(self, book: _Book) -> tuple[float, float, float, float]:
         """(flown_roll [rad], final_roll_rate [rad/s], return_roll [rad], return_roll_rate [rad/s]) of the stroke,
@@ -613,12 +659,48 @@ class SetpointStreamer:
         jitter = self._periods.jitter_p99(nominal=self._period)
         self._periods.clear()
         latencies, self._latencies = np.asarray(self._latencies, dtype=float), []
+        late, self._late = tuple(self._late), []
         telemetry = self.backend.read_telemetry()
         return StreamStats(
             achieved_rate_hz=float(periods["rate"]) if periods["n"] else 0.0,
             period_jitter_p99_s=jitter,
             profile_latency_max_s=float(latencies.max()) if latencies.size else math.nan,
-            telemetry_age_s=now - telemetry.stamp if telemetry is not None else math.nan)
+            telemetry_age_s=now - telemetry.stamp if telemetry is not None else math.nan,
+            max_period_s=float(periods["max"]) * 1e-3 if periods["n"] else math.nan,
+            late_strokes=late)
+
+
+def timing_problem(stats: StreamStats, *, stream_rate: float, gap_budget: float) -> str:
+    """Why the stream did not keep time over one statistics window, in words; "" when it did.
+
+    Parameters
+    ----------
+    stats
+        The window's figures (:meth:`SetpointStreamer.take_stats`).
+    stream_rate
+        The nominal stream rate, Hz (> 0).
+    gap_budget
+        The streamer's :attr:`~SetpointStreamer.gap_budget`, s.
+
+    Returns
+    -------
+    str
+        "" if the achieved rate was at least :data:`RATE_WARN_SHARE` of ``stream_rate`` and every stroke released
+        in the window was ``timing_ok``; else what was not, with the figures (the driver's WARN on /diagnostics).
+    """
+    problems = []
+    if not stats.achieved_rate_hz >= RATE_WARN_SHARE * stream_rate:
+        longest = (f", longest period {stats.max_period_s * 1e3:.1f} ms" if math.isfinite(stats.max_period_s)
+                   else ", no tick")
+        problems.append(f"stream at {stats.achieved_rate_hz:.0f} Hz, below {RATE_WARN_SHARE:.0%} of "
+                        f"{stream_rate:g} Hz{longest}")
+    if stats.late_strokes:
+        ids = ", ".join(str(command_id) for command_id, _ in stats.late_strokes[:5])
+        more = f" and {len(stats.late_strokes) - 5} more" if len(stats.late_strokes) > 5 else ""
+        worst = max(gap for _, gap in stats.late_strokes)
+        problems.append(f"{len(stats.late_strokes)} stroke(s) not played on time ({ids}{more}): a setpoint gap of "
+                        f"up to {worst * 1e3:.1f} ms, beyond the {gap_budget * 1e3:.1f} ms budget")
+    return "; ".join(problems)
 
 
 def _encoder(telemetry: Telemetry | None) -> tuple[float, float]:

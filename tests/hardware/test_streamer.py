@@ -144,6 +144,75 @@ def test_a_stroke_result_comes_result_delay_after_the_finish_with_the_roll_flown
     assert (reports[10].sent.right, reports[10].sent.left) == pytest.approx((0.5, 0.25))
 
 
+# --- timing: every outcome says how its setpoints went out (issue 21 item 3)
+
+def test_a_stroke_streamed_on_every_tick_is_timing_ok_with_its_gap_one_period():
+    streamer, backend, clock = make()
+    # The loop backend plays each setpoint as it arrives (no playout delay): the budget is three stream periods.
+    assert backend.playout_delay == 0.0 and streamer.gap_budget == 3 * TICK
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=3), now=0.0)
+    (outcome,) = [r for k in range(14) for r in tick(streamer, clock, k).results]
+    # Ticks 2 (start) to 10 (finish), one per period: every gap is exactly one tick.
+    assert outcome.status == "flown" and outcome.timing_ok is True and outcome.max_setpoint_gap == TICK
+    stats = streamer.take_stats(now=clock.now)
+    assert stats.late_strokes == () and stats.max_period_s == TICK
+
+
+def test_a_stall_inside_a_stroke_beyond_the_budget_makes_it_not_timing_ok_and_it_is_named_in_the_stats():
+    from rollflap_ros.hardware.streamer import timing_problem
+
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=4), now=0.0)
+    # The stream timer misses ticks 5 to 8 (an executor busy elsewhere): tick 4, then tick 9, 5 periods later. The
+    # stroke (ticks 2 to 10) is sampled at 4/64 s and then at 9/64 s: what lay between never reached the servos.
+    reports = [tick(streamer, clock, k) for k in range(14) if not 5 <= k <= 8]
+    (outcome,) = [r for report in reports for r in report.results]
+    assert outcome.status == "flown" and outcome.max_setpoint_gap == 5 * TICK and outcome.timing_ok is False
+    stats = streamer.take_stats(now=clock.now)
+    assert stats.late_strokes == ((4, 5 * TICK),) and stats.max_period_s == 5 * TICK
+    # 10 ticks, 9 periods over 13/64 s: 44.3 Hz, below 90 % of 64 Hz; and the stroke is named.
+    problem = timing_problem(stats, stream_rate=1 / TICK, gap_budget=streamer.gap_budget)
+    assert problem.startswith("stream at 44 Hz, below 90% of 64 Hz, longest period 78.1 ms; ")
+    assert problem.endswith("1 stroke(s) not played on time (4): a setpoint gap of up to 78.1 ms, beyond the "
+                            "46.9 ms budget")
+    # The next window holds neither: it starts empty.
+    assert streamer.take_stats(now=clock.now).late_strokes == ()
+
+
+def test_a_stall_within_the_budget_and_outside_the_stroke_costs_nothing():
+    streamer, backend, clock = make()
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=5), now=0.0)
+    # Tick 1 (before the stroke starts) and tick 6 (a 2-period gap inside it, within the 3-period budget) missed.
+    reports = [tick(streamer, clock, k) for k in range(14) if k not in (1, 6)]
+    (outcome,) = [r for report in reports for r in report.results]
+    assert outcome.max_setpoint_gap == 2 * TICK and outcome.timing_ok is True
+
+
+def test_the_budget_is_the_playout_delay_when_that_is_larger_and_a_stroke_never_started_has_no_timing():
+    from rollflap_ros.domain.outcome import REFUSED
+
+    streamer, backend, clock = make()
+    assert SetpointStreamer(backend=backend, player=StrokePlayer(watchdog_timeout=1.0), period=TICK,
+                            result_delay=0.0, gap_budget=0.02).gap_budget == 0.02
+    with pytest.raises(ValueError, match="gap_budget must be finite and > 0 s"):
+        SetpointStreamer(backend=backend, player=StrokePlayer(watchdog_timeout=1.0), period=TICK, result_delay=0.0,
+                         gap_budget=math.nan)
+
+    class Playing(LoopBackend):
+        playout_delay = 0.5  # s: more than three 1/64 s periods
+
+    rig = Playing(calibration=calibration(), clock=clock, keepalive_period=1000.0)
+    assert SetpointStreamer(backend=rig, player=StrokePlayer(watchdog_timeout=1.0), period=TICK,
+                            result_delay=0.0).gap_budget == 0.5
+    streamer.activate()
+    streamer.play(StrokeTicket(stroke=STROKE, command_id=6), now=0.0)
+    (refused,) = streamer.deactivate()
+    assert refused.status == REFUSED and refused.timing_ok is False and math.isnan(refused.max_setpoint_gap)
+
+
 def test_each_setpoint_is_stamped_with_the_tick_time_it_was_sampled_at():
     streamer, backend, clock = make()
     streamer.activate()
