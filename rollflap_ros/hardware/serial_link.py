@@ -23,6 +23,16 @@ import serial
 
 from rollflap_ros.base import checks
 
+try:
+    from termios import error as _TermiosError  # a POSIX port's tcflush/tcsetattr on a vanished device
+except ImportError:  # no termios (not POSIX): pyserial raises only SerialException and OSError there
+    class _TermiosError(Exception):
+        pass
+
+# What a port's I/O raises when its device goes away: pyserial's own errors, the OS's (EIO on a pty whose other end
+# closed) and termios's (an Exception, not an OSError: tcflush of an unplugged pty, caught in a loaded run).
+_IO_ERRORS = (serial.SerialException, OSError, _TermiosError)
+
 __all__ = ["LOOPBACK_URL", "LinkState", "SerialLink", "check_port", "is_tty_device"]
 
 # The one URL a SerialLink can be asked for, by code (tests), never by a port name.
@@ -176,7 +186,7 @@ class SerialLink:
         """
         try:
             self._connect()
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (*_IO_ERRORS, ValueError) as exc:
             self.last_error = str(exc)
             raise serial.SerialException(f"cannot open serial port {self.port!r}: {exc}") from exc
 
@@ -189,7 +199,7 @@ class SerialLink:
         if self._serial is not None:
             try:
                 self._serial.close()
-            except (serial.SerialException, OSError):
+            except _IO_ERRORS:
                 pass  # closing a vanished port may fail; it is gone either way
             self._serial = None
 
@@ -216,7 +226,7 @@ class SerialLink:
         self.reconnect_attempts += 1
         try:
             self._connect()
-        except (serial.SerialException, OSError, ValueError) as exc:
+        except (*_IO_ERRORS, ValueError) as exc:
             self.last_error = str(exc)
             self._backoff = min(self._backoff * 2, self._backoff_max)
             self._next_attempt = self._clock() + self._backoff
@@ -234,7 +244,7 @@ class SerialLink:
             self.write_failures += 1
             self.last_error = str(exc)
             return False
-        except (serial.SerialException, OSError) as exc:
+        except _IO_ERRORS as exc:
             self.write_failures += 1
             self.mark_down(f"write failed: {exc}")
             return False
@@ -247,7 +257,7 @@ class SerialLink:
             return b""
         try:
             data = self._serial.read(max(self._serial.in_waiting, 1))
-        except (serial.SerialException, OSError) as exc:
+        except _IO_ERRORS as exc:
             self.mark_down(f"read failed: {exc}")
             return b""
         self.bytes_read += len(data)
@@ -258,5 +268,5 @@ class SerialLink:
         if self._serial is not None:
             try:
                 self._serial.reset_input_buffer()
-            except (serial.SerialException, OSError) as exc:
+            except _IO_ERRORS as exc:
                 self.mark_down(f"flush failed: {exc}")

@@ -503,3 +503,28 @@ def test_rig_telemetry_with_hostile_timestamps_keeps_every_frame_and_finite_time
     frames = backend.take_telemetry()
     assert len(frames) == len(stamps)
     assert all(math.isfinite(f.sampled) for f in frames)
+
+
+def test_a_termios_error_of_a_vanished_device_marks_the_link_down_and_raises_nothing():
+    """A loaded Jazzy run: tcflush of a Dynamixel pty unplugged under it raised termios.error (an Exception, not an
+    OSError) out of ``poll`` during the re-handshake; every I/O call of the link takes it as a lost link."""
+    import termios
+
+    from rollflap_ros.hardware.serial_link import LinkState, SerialLink
+
+    class Vanished:
+        in_waiting = 0
+
+        def __getattr__(self, name):
+            def fail(*args, **kwargs):
+                raise termios.error(5, "Input/output error")
+            return fail
+
+    for call in (lambda link: link.reset_input(), lambda link: link.read(), lambda link: link.write(b"x")):
+        link = SerialLink(port="loop://", baud=115200, allow_loopback=True)
+        link.open()
+        link._serial.close()
+        link._serial = Vanished()
+        call(link)  # raises nothing
+        assert link.state is LinkState.DOWN and "Input/output error" in link.last_error
+        link.close()  # closing the vanished port raises nothing either
