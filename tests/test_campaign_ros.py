@@ -82,8 +82,15 @@ def planner_reaches_the_rig(context, namespace: str = "") -> None:
         for attempt in range(10):
             wait_for_match(node, commands, timeout=2.0)  # a planner just restarted: retried
             commands.publish(RollCommand(id=900 + attempt, roll_angle=math.radians(5.0), stroke_duration=0.1))
-            if spin_until(node, lambda: any(r.command_id == 900 + attempt for r in results), timeout=2.0,
+            # Any probe's result will do: on a loaded machine a stroke of the continuous sim (its wings brought back
+            # to the start pose first, 1.8 s of sim time) outlasted 2 s, and the result of one probe came in the
+            # next one's wait, which looked only for its own.
+            if spin_until(node, lambda: any(900 <= r.command_id < 910 for r in results), timeout=2.0,
                           executor=executor):
+                # The probes still queued fly first: wait for their results, so that the campaign's first trial
+                # does not wait behind them.
+                spin_until(node, lambda: {r.command_id for r in results} >= set(range(900, 901 + attempt)),
+                           timeout=30.0, executor=executor)
                 return
         raise AssertionError("the restarted planner's profiles never reached the sim")
     finally:
