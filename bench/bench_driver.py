@@ -19,7 +19,15 @@ Measured (all clocks are CLOCK_MONOTONIC of this machine: ``time.monotonic`` and
   at the driver (``achieved_rate_hz`` and ``period_jitter_p99_s`` of ``/diagnostics``, per 1 s window), against the
   baseline timer's periods.
 
-Run: ``python bench/bench_driver.py [--seconds 6] [--profiles 40]``
+With ``--timing``, instead: the same strokes through the driver (its shipped defaults) and the emulated rig (the
+planner's own model, C* = 1, I* = 0, so that the prediction is the truth), first quiet and then with ``--load`` (2)
+CPU-bound processes beside them (plain ``while True`` loops at the driver's own priority, bounded by the run). Each
+stroke is a planned roll (±10 to ±30 deg, 0.1 s), flown from rest (the rig re-centred before each). Per phase it
+prints: strokes, worst |flown - predicted|, strokes not ``timing_ok``, and strokes beyond 0.25 deg + 2 % of the
+prediction that were reported ``timing_ok`` (the figure that must be 0: a bent stroke reported as played on time).
+
+Run: ``python bench/bench_driver.py [--seconds 6] [--profiles 40]``, or ``python bench/bench_driver.py --timing
+[--strokes 12] [--load 2]``
 """
 from __future__ import annotations
 
@@ -237,15 +245,188 @@ def _drive(driver, emu_conn, seconds: float, n_profiles: int) -> tuple[list[tupl
     return rows, latencies, len(published), driver_lat
 
 
+# ------------------------------------------------------------------------------------------------ --timing
+
+ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # the HIL roll test's bound of a stroke flown as planned
+
+
+def _timing_emulator(conn, port: str) -> None:
+    """Child: the rig emulator (the planner's model) at ``port``; "recentre" puts the body back at rest at 0."""
+    from rollflap_ros.harness.isolation import isolate_ros_environment
+
+    isolate_ros_environment()
+    from rollflap_ros.emulators.rig import RigEmulator
+
+    rig = RigEmulator(port=port)
+    rig.start()
+    conn.send(rig.pty_path)
+    try:
+        while (command := conn.recv()) != "stop":
+            if command == "recentre":
+                rig.recentre()
+                conn.send(True)
+    finally:
+        rig.stop()
+        conn.send("stopped")
+
+
+def _spin_load(seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass
+
+
+def _timing_phase(node, profiles, results: list, states: list, emu_conn, plans: list, *, first_id: int) -> list:
+    """Fly each of ``plans`` (RollPlan) from rest; return their StrokeResults (None where none came in 10 s)."""
+    import rclpy
+
+    from rollflap_ros.messages import profile_msg
+
+    out = []
+    for k, plan in enumerate(plans):
+        # From rest, as the HIL roll test flies: the driver's watchdog has parked the wings at the start pose (so
+        # no way back rolls the body before the stroke), then the rig is re-centred.
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not (states and max(abs(states[-1].wing_right),
+                                                              abs(states[-1].wing_left)) < 1e-3):
+            rclpy.spin_once(node, timeout_sec=0.01)
+        emu_conn.send("recentre")
+        emu_conn.recv()
+        end = time.monotonic() + 0.02
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.01)
+        command_id = first_id + k
+        profiles.publish(profile_msg(plan, command_id=command_id, trajectory_rate=500.0))
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not any(r.command_id == command_id for r in results):
+            rclpy.spin_once(node, timeout_sec=0.01)
+        out.append(next((r for r in results if r.command_id == command_id), None))
+    return out
+
+
+def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
+    """Rows (phase, strokes, answered, worst error [deg], not timing_ok, beyond the bound but timing_ok, worst gap
+    [ms]) of the quiet and the loaded phase."""
+    from rollflap_ros.harness.isolation import isolate_ros_environment
+
+    isolate_ros_environment()
+    import rclpy
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    from rollflap_ros.messages import RELIABLE_QOS
+    from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlanner
+    from rollflap_ros.model.params import ModelParams
+    from rclpy.qos import qos_profile_sensor_data
+
+    from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
+
+    planner = RollPlanner(params=ModelParams(c_star=1.0), profile="triangular",
+                          limits=PlannerLimits(max_sweep=math.radians(160.0), peak_time_min=0.05, max_wing_speed=60.0),
+                          policy=PlannerPolicy(rule="mirror", nominal_sweep=math.pi / 2, widen=True),
+                          reference_duration=0.1, background_builds=False)
+    rolls = [10.0, -20.0, 30.0, -10.0, 20.0, -30.0]
+    plans = [planner.plan(roll=math.radians(rolls[k % len(rolls)]), stroke_duration=0.1) for k in range(n_strokes)]
+    context = multiprocessing.get_context("spawn")
+    workdir = Path(tempfile.mkdtemp(prefix="rollflap-bench-timing-"))
+    port = str(workdir / "rig-tty")
+    emu_conn, emu_child = context.Pipe()
+    emu = context.Process(target=_timing_emulator, args=(emu_child, port), daemon=True)
+    emu.start()
+    emu_conn.recv()
+    log = open(workdir / "driver.log", "w")
+    # The driver as hil.launch.py starts it for the rig: every other parameter at its shipped default.
+    driver = subprocess.Popen(
+        [sys.executable, str(Path(sys.prefix) / "lib" / "rollflap_ros" / "driver_node"), "--ros-args",
+         "-p", f"port:={port}", "-p", "backend:=rig", "-p", "baud:=1000000",
+         "-p", f"calibration_file:={REPO / 'launch_scripts' / 'calibration' / 'rig.yaml'}"],
+        stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    rclpy.init()
+    node = rclpy.create_node("bench_driver_timing")
+    results: list = []
+    node.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
+    states: list = []
+    node.create_subscription(RollState, "/roll_state", lambda m: (states.append(m), states.__delitem__(0)
+                                                                  if len(states) > 100 else None),
+                             qos_profile_sensor_data)
+    profiles = node.create_publisher(DownstrokeProfile, "/downstroke_profile", RELIABLE_QOS)
+    change = node.create_client(ChangeState, "/driver/change_state")
+    rows = []
+    loaders = []
+    try:
+        if not change.wait_for_service(timeout_sec=20.0):
+            raise RuntimeError("driver_node did not come up")
+        for tid in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
+            future = change.call_async(ChangeState.Request(transition=Transition(id=tid)))
+            end = time.monotonic() + 15
+            while not future.done() and time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.05)
+            if not (future.done() and future.result().success):
+                raise RuntimeError(f"driver transition {tid} failed (log: {workdir / 'driver.log'})")
+        while profiles.get_subscription_count() == 0:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        for phase, load in (("quiet", 0), (f"beside {n_load} CPU-bound processes", n_load)):
+            loaders = [context.Process(target=_spin_load, args=(30.0 + 1.5 * n_strokes,), daemon=True)
+                       for _ in range(load)]
+            for loader in loaders:
+                loader.start()
+            flown = _timing_phase(node, profiles, results, states, emu_conn, plans, first_id=1000 * (len(rows) + 1))
+            for loader in loaders:
+                loader.terminate()
+                loader.join(5)
+            answered = [r for r in flown if r is not None and r.status == "flown"]
+            errors = [abs(r.flown_roll - r.predicted_roll) for r in answered]
+            beyond = [abs(r.flown_roll - r.predicted_roll) > ABSOLUTE + RELATIVE * abs(r.predicted_roll)
+                      for r in answered]
+            rows.append((phase, len(plans), len(answered), math.degrees(max(errors, default=math.nan)),
+                         sum(not r.timing_ok for r in answered),
+                         sum(b and r.timing_ok for b, r in zip(beyond, answered)), sum(beyond),
+                         1e3 * max((r.max_setpoint_gap for r in answered), default=math.nan)))
+    finally:
+        for loader in loaders:
+            loader.terminate()
+        node.destroy_node()
+        rclpy.try_shutdown()
+        driver.send_signal(signal.SIGINT)
+        try:
+            driver.wait(10)
+        except subprocess.TimeoutExpired:
+            driver.kill()
+        log.close()
+        emu_conn.send("stop")
+        emu_conn.recv()
+        emu.join(5)
+    shutil.rmtree(workdir, ignore_errors=True)
+    return rows
+
+
+def main_timing(n_strokes: int, n_load: int) -> int:
+    rows = run_timing(n_strokes, n_load)
+    print(f"driver_node (shipped defaults, rig backend, stream_rate {RATE:.0f} Hz) -> emulated rig (the planner's "
+          f"model): planned strokes of 0.1 s, each from rest; load average {os.getloadavg()[0]:.2f} at the end")
+    print(f"{'phase':<34}{'strokes':>8}{'flown':>6}{'worst err deg':>14}{'not timing_ok':>14}"
+          f"{'beyond bound':>13}{'beyond, timing_ok':>18}{'worst gap ms':>13}")
+    for phase, n, flown, worst, late, fooled, beyond, gap in rows:
+        print(f"{phase:<34}{n:>8}{flown:>6}{worst:>14.3f}{late:>14}{beyond:>13}{fooled:>18}{gap:>13.1f}")
+    print("  bound: 0.25 deg + 2 % of the prediction (the HIL roll test's); 'beyond, timing_ok' must be 0: a bent "
+          "stroke reported as played on time")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seconds", type=float, default=6.0, help="steady streaming time (and baseline), s")
     parser.add_argument("--profiles", type=int, default=40, help="profiles sent for the latency figures")
+    parser.add_argument("--timing", action="store_true", help="the quiet and loaded stroke-timing run instead")
+    parser.add_argument("--strokes", type=int, default=12, help="--timing: strokes per phase")
+    parser.add_argument("--load", type=int, default=2, help="--timing: CPU-bound processes in the loaded phase")
     args = parser.parse_args(argv)
     executable = Path(sys.prefix) / "lib" / "rollflap_ros" / "driver_node"
     if not executable.exists():
         print(f"{executable} is not installed: run `make interfaces` first", file=sys.stderr)
         return 1
+    if args.timing:
+        return main_timing(args.strokes, args.load)
     stream_rows, latencies, n_published, driver_lat = run(args.seconds, args.profiles)
     load = os.getloadavg()
     print(f"driver_node streaming at {RATE:.0f} Hz to the emulated rig over a pty (1 Mbaud set; a pty ignores it), "

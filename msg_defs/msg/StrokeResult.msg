@@ -53,9 +53,8 @@ float64 return_roll
 float64 return_roll_rate
 
 # Whether the stroke was played on time: the rig played it on its own clock (the sim), or every setpoint of it
-# (down-stroke and return) went out within the rig's gap budget after the one before (the driver: the larger of the
-# device's playout delay, 20 ms on the rig link and 0 on a Maestro or Dynamixel bus, and three stream periods; its
-# /diagnostics say gap_budget_s). false: the host's stream stalled and the servos were sent a bent stroke; the roll
+# (down-stroke and return) went out within the driver's gap budget after the one before (three stream periods, 6 ms
+# at the default 500 Hz, on every backend; its /diagnostics say gap_budget_s). false: the host's stream stalled and the servos were sent a bent stroke; the roll
 # fields say what that bent stroke did. false also when the stroke never started.
 bool timing_ok
 # Largest gap between two consecutive setpoints the host sent for this stroke [s], first to last (its return

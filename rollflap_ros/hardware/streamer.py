@@ -37,10 +37,11 @@ What becomes of each stroke (:class:`~rollflap_ros.domain.outcome.StrokeOutcome`
 
 Timing: every outcome carries ``max_setpoint_gap`` [s], the largest gap between two consecutive setpoints sent for
 the stroke (from its first to the last of its return, the host clock), and ``timing_ok``, whether every gap was
-within :attr:`SetpointStreamer.gap_budget` (the backend's ``playout_delay`` or three stream periods, whichever is
-larger: a rig-link device plays each setpoint ``playout_delay`` after its sample time and so absorbs a gap up to that;
-a Maestro or Dynamixel bus moves the servos as each setpoint arrives). A late tick samples the stroke late, so a
-gap beyond the budget means the servos were sent a bent stroke; the outcome says so, whatever its status. The stream's
+within :attr:`SetpointStreamer.gap_budget` (three stream periods by default, on every backend). A late tick samples
+the stroke late: between two setpoints the servos follow the chord, and the stroke's shape in between never reaches
+them, whatever the device's playout delay (which absorbs late *arrival*, not missing samples: on the emulated rig a
+19.6 ms gap, within its 20 ms playout delay, bent a 0.1 s stroke by 1.1 deg; ``bench/bench_driver.py --timing``).
+A gap beyond the budget means the servos were sent a bent stroke; the outcome says so, whatever its status. The stream's
 own rate and the strokes released not ``timing_ok`` are in :meth:`SetpointStreamer.take_stats`.
 
 Counting (:class:`~rollflap_ros.domain.limits.SetpointLimiter`, per pair): a streamed pair counts once, when it
@@ -197,7 +198,7 @@ class SetpointStreamer:
         Monotonic clock, s: stamps the moment a stroke's first setpoint has been written, for the latency figure.
     gap_budget
         Largest gap between two setpoints of a stroke that still plays it on time, s (> 0); None for
-        ``max(backend.playout_delay, 3 * period)``.
+        three stream periods (``3 * period``).
 
     Attributes
     ----------
@@ -218,7 +219,7 @@ class SetpointStreamer:
         if park_speed is not None:
             checks.positive("SetpointStreamer: park_speed", park_speed, unit="rad/s")
         self.backend = backend
-        self.gap_budget = gap_budget if gap_budget is not None else max(backend.playout_delay, 3.0 * period)
+        self.gap_budget = gap_budget if gap_budget is not None else 3.0 * period
         self._player = player
         self._period = period
         self._result_delay = result_delay

@@ -191,7 +191,7 @@ def test_a_stall_within_the_budget_and_outside_the_stroke_costs_nothing():
     assert outcome.max_setpoint_gap == 2 * TICK and outcome.timing_ok is True
 
 
-def test_the_budget_is_the_playout_delay_when_that_is_larger_and_a_stroke_never_started_has_no_timing():
+def test_the_budget_is_three_periods_whatever_the_playout_delay_and_a_stroke_never_started_has_no_timing():
     from rollflap_ros.domain.outcome import REFUSED
 
     streamer, backend, clock = make()
@@ -202,11 +202,11 @@ def test_the_budget_is_the_playout_delay_when_that_is_larger_and_a_stroke_never_
                          gap_budget=math.nan)
 
     class Playing(LoopBackend):
-        playout_delay = 0.5  # s: more than three 1/64 s periods
+        playout_delay = 0.5  # s: a buffer absorbs late arrival; a gap between samples still bends the stroke
 
     rig = Playing(calibration=calibration(), clock=clock, keepalive_period=1000.0)
     assert SetpointStreamer(backend=rig, player=StrokePlayer(watchdog_timeout=1.0), period=TICK,
-                            result_delay=0.0).gap_budget == 0.5
+                            result_delay=0.0).gap_budget == 3 * TICK
     streamer.activate()
     streamer.play(StrokeTicket(stroke=STROKE, command_id=6), now=0.0)
     (refused,) = streamer.deactivate()

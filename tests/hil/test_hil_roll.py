@@ -23,7 +23,6 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
 from rollflap_ros.domain.limits import WING_MAX_SPEED
-from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.messages import cycle_profile, stroke_from_msg
 from rollflap_ros.model.params import ModelParams
@@ -151,10 +150,11 @@ def test_flown_roll_matches_the_profiles_prediction(hil):
                   f"{late} setpoint(s) later than the playout buffer): flown again")
         assert result.command_id == command_id * 10 + attempt and result.servo_model == "hardware"
         assert result.setpoints_clamped == 0 and result.setpoints_rejected == 0
-        # The result tells its timing: the rig link's budget is its playout delay (20 ms, more than three 2 ms
-        # stream periods), and timing_ok is exactly "every gap between the stroke's setpoints within it".
-        assert float(driver.diag_value("gap_budget_s")) == pytest.approx(riglink.PLAYOUT_DELAY), driver.diag()
-        assert result.max_setpoint_gap > 0.0 and result.timing_ok == (result.max_setpoint_gap <= riglink.PLAYOUT_DELAY)
+        # The result tells its timing: the budget is three 2 ms stream periods (not the rig link's 20 ms playout
+        # delay: that absorbs late arrival, not missing samples), and timing_ok is exactly "every gap between the
+        # stroke's setpoints within it".
+        assert float(driver.diag_value("gap_budget_s")) == pytest.approx(0.006), driver.diag()
+        assert result.max_setpoint_gap > 0.0 and result.timing_ok == (result.max_setpoint_gap <= 0.006)
         errors.append(math.degrees(result.flown_roll - result.predicted_roll))
         assert abs(result.flown_roll - result.predicted_roll) <= ABSOLUTE + RELATIVE * abs(result.predicted_roll), \
             (errors, gap, late)
