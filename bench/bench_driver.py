@@ -41,6 +41,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -71,7 +72,8 @@ def _baseline_timer(conn, rate: float, seconds: float) -> None:
 
 
 def _emulator(conn, port: str) -> None:
-    """Child: the rig emulator at ``port``; answers "log" with the SETPOINT receive times and values."""
+    """Child: the rig emulator (C* = 1, I* = 0) at ``port``; answers "log" with the SETPOINT receive times and
+    values, and "recentre" by putting the body back at rest at 0."""
     from rollflap_ros.harness.isolation import isolate_ros_environment
 
     isolate_ros_environment()  # no rclpy here; called anyway so that every process of the bench is set up alike
@@ -85,9 +87,49 @@ def _emulator(conn, port: str) -> None:
             if command == "log":
                 with rig._lock:
                     conn.send([(t, sp.right, sp.left) for t, _, sp in rig.setpoint_log])
+            elif command == "recentre":
+                rig.recentre()
+                conn.send(True)
     finally:
         rig.stop()
         conn.send("stopped")
+
+
+class RigAndDriver:
+    """The emulated rig in a child process and the installed driver_node streaming to it (rig backend, 1 Mbaud, the
+    example calibration, plus ``driver_args``), in a temporary folder kept only when the run fails."""
+
+    def __init__(self, context, *, prefix: str, driver_args: list[str]) -> None:
+        self.workdir = Path(tempfile.mkdtemp(prefix=prefix))
+        port = str(self.workdir / "rig-tty")
+        self.emu_conn, child = context.Pipe()
+        self.emu = context.Process(target=_emulator, args=(child, port), daemon=True)
+        self.emu.start()
+        self.emu_conn.recv()
+        self.log = open(self.workdir / "driver.log", "w")
+        self.driver = subprocess.Popen(
+            [sys.executable, str(Path(sys.prefix) / "lib" / "rollflap_ros" / "driver_node"), "--ros-args",
+             "-p", f"port:={port}", "-p", "backend:=rig", "-p", "baud:=1000000",
+             "-p", f"calibration_file:={REPO / 'launch_scripts' / 'calibration' / 'rig.yaml'}", *driver_args],
+            stdout=self.log, stderr=subprocess.STDOUT, cwd=REPO)
+
+    def stop(self, *, succeeded: bool) -> None:
+        """SIGINT the driver (then kill it after 10 s), stop the emulator; remove the folder if ``succeeded``."""
+        if self.driver.poll() is None:
+            self.driver.send_signal(signal.SIGINT)
+            try:
+                self.driver.wait(10)
+            except subprocess.TimeoutExpired:
+                self.driver.kill()
+                self.driver.wait(10)
+        self.log.close()
+        self.emu_conn.send("stop")
+        self.emu_conn.recv()
+        self.emu.join(5)
+        if succeeded:
+            shutil.rmtree(self.workdir, ignore_errors=True)
+        else:
+            print(f"bench_driver failed; driver log kept in {self.workdir}", file=sys.stderr)
 
 
 # ------------------------------------------------------------------------------------------------------- helpers
@@ -124,37 +166,15 @@ def run(seconds: float, n_profiles: int) -> tuple[list[tuple], list[float], int,
                  *jitter(periods, 1.0 / RATE)))
 
     # 2. The driver streaming to the emulated rig.
-    workdir = Path(tempfile.mkdtemp(prefix="rollflap-bench-driver-"))
-    port = str(workdir / "rig-tty")
-    emu_conn, emu_child = context.Pipe()
-    emu = context.Process(target=_emulator, args=(emu_child, port), daemon=True)
-    emu.start()
-    emu_conn.recv()
-    log = open(workdir / "driver.log", "w")
-    driver = subprocess.Popen(
-        [sys.executable, str(Path(sys.prefix) / "lib" / "rollflap_ros" / "driver_node"), "--ros-args",
-         "-p", f"port:={port}", "-p", "backend:=rig", "-p", "baud:=1000000", "-p", f"stream_rate:={RATE}",
-         "-p", f"calibration_file:={REPO / 'launch_scripts' / 'calibration' / 'rig.yaml'}",
-         "-p", "settle_time:=0.001", "-p", "preposition_speed:=50.0", "-p", "watchdog_timeout:=0.1"],
-        stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    rig = RigAndDriver(context, prefix="rollflap-bench-driver-", driver_args=[
+        "-p", f"stream_rate:={RATE}", "-p", "settle_time:=0.001", "-p", "preposition_speed:=50.0",
+        "-p", "watchdog_timeout:=0.1"])
+    succeeded = False
     try:
-        driven_rows, latencies, n_published, driver_lat = _drive(driver, emu_conn, seconds, n_profiles)
-    except BaseException:
-        print(f"bench_driver failed; driver log kept in {workdir}", file=sys.stderr)
-        raise
+        driven_rows, latencies, n_published, driver_lat = _drive(rig.driver, rig.emu_conn, seconds, n_profiles)
+        succeeded = True
     finally:
-        if driver.poll() is None:
-            driver.send_signal(signal.SIGINT)
-            try:
-                driver.wait(10)
-            except subprocess.TimeoutExpired:
-                driver.terminate()
-                driver.wait(10)
-        log.close()
-        emu_conn.send("stop")
-        emu_conn.recv()
-        emu.join(5)
-    shutil.rmtree(workdir, ignore_errors=True)  # only reached on success: a failure keeps the driver's log
+        rig.stop(succeeded=succeeded)
     return rows + driven_rows, latencies, n_published, driver_lat
 
 
@@ -250,33 +270,13 @@ def _drive(driver, emu_conn, seconds: float, n_profiles: int) -> tuple[list[tupl
 ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # the HIL roll test's bound of a stroke flown as planned
 
 
-def _timing_emulator(conn, port: str) -> None:
-    """Child: the rig emulator (the planner's model) at ``port``; "recentre" puts the body back at rest at 0."""
-    from rollflap_ros.harness.isolation import isolate_ros_environment
-
-    isolate_ros_environment()
-    from rollflap_ros.emulators.rig import RigEmulator
-
-    rig = RigEmulator(port=port)
-    rig.start()
-    conn.send(rig.pty_path)
-    try:
-        while (command := conn.recv()) != "stop":
-            if command == "recentre":
-                rig.recentre()
-                conn.send(True)
-    finally:
-        rig.stop()
-        conn.send("stopped")
-
-
 def _spin_load(seconds: float) -> None:
     end = time.monotonic() + seconds
     while time.monotonic() < end:
         pass
 
 
-def _timing_phase(node, profiles, results: list, states: list, emu_conn, plans: list, *, first_id: int) -> list:
+def _timing_phase(node, profiles, results: list, states: deque, emu_conn, plans: list, *, first_id: int) -> list:
     """Fly each of ``plans`` (RollPlan) from rest; return their StrokeResults (None where none came in 10 s)."""
     import rclpy
 
@@ -305,8 +305,8 @@ def _timing_phase(node, profiles, results: list, states: list, emu_conn, plans: 
 
 
 def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
-    """Rows (phase, strokes, answered, worst error [deg], not timing_ok, beyond the bound but timing_ok, worst gap
-    [ms]) of the quiet and the loaded phase."""
+    """Rows (phase, strokes, flown, worst |flown - predicted| [deg], not timing_ok, beyond the bound yet timing_ok,
+    beyond the bound, worst setpoint gap [ms]) of the quiet and the loaded phase."""
     from rollflap_ros.harness.isolation import isolate_ros_environment
 
     isolate_ros_environment()
@@ -314,11 +314,11 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
     from lifecycle_msgs.msg import Transition
     from lifecycle_msgs.srv import ChangeState
 
+    from rclpy.qos import qos_profile_sensor_data
+
     from rollflap_ros.messages import RELIABLE_QOS
     from rollflap_ros.model.inverse import PlannerLimits, PlannerPolicy, RollPlanner
     from rollflap_ros.model.params import ModelParams
-    from rclpy.qos import qos_profile_sensor_data
-
     from rollflap_ros.msg import DownstrokeProfile, RollState, StrokeResult
 
     planner = RollPlanner(params=ModelParams(c_star=1.0), profile="triangular",
@@ -328,31 +328,20 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
     rolls = [10.0, -20.0, 30.0, -10.0, 20.0, -30.0]
     plans = [planner.plan(roll=math.radians(rolls[k % len(rolls)]), stroke_duration=0.1) for k in range(n_strokes)]
     context = multiprocessing.get_context("spawn")
-    workdir = Path(tempfile.mkdtemp(prefix="rollflap-bench-timing-"))
-    port = str(workdir / "rig-tty")
-    emu_conn, emu_child = context.Pipe()
-    emu = context.Process(target=_timing_emulator, args=(emu_child, port), daemon=True)
-    emu.start()
-    emu_conn.recv()
-    log = open(workdir / "driver.log", "w")
     # The driver as hil.launch.py starts it for the rig: every other parameter at its shipped default.
-    driver = subprocess.Popen(
-        [sys.executable, str(Path(sys.prefix) / "lib" / "rollflap_ros" / "driver_node"), "--ros-args",
-         "-p", f"port:={port}", "-p", "backend:=rig", "-p", "baud:=1000000",
-         "-p", f"calibration_file:={REPO / 'launch_scripts' / 'calibration' / 'rig.yaml'}"],
-        stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    rig = RigAndDriver(context, prefix="rollflap-bench-timing-", driver_args=[])
+    emu_conn = rig.emu_conn
     rclpy.init()
     node = rclpy.create_node("bench_driver_timing")
     results: list = []
     node.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
-    states: list = []
-    node.create_subscription(RollState, "/roll_state", lambda m: (states.append(m), states.__delitem__(0)
-                                                                  if len(states) > 100 else None),
-                             qos_profile_sensor_data)
+    states: deque = deque(maxlen=100)  # the latest roll_state messages
+    node.create_subscription(RollState, "/roll_state", lambda m: states.append(m), qos_profile_sensor_data)
     profiles = node.create_publisher(DownstrokeProfile, "/downstroke_profile", RELIABLE_QOS)
     change = node.create_client(ChangeState, "/driver/change_state")
     rows = []
     loaders = []
+    succeeded = False
     try:
         if not change.wait_for_service(timeout_sec=20.0):
             raise RuntimeError("driver_node did not come up")
@@ -362,7 +351,7 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
             while not future.done() and time.monotonic() < end:
                 rclpy.spin_once(node, timeout_sec=0.05)
             if not (future.done() and future.result().success):
-                raise RuntimeError(f"driver transition {tid} failed (log: {workdir / 'driver.log'})")
+                raise RuntimeError(f"driver transition {tid} failed")
         while profiles.get_subscription_count() == 0:
             rclpy.spin_once(node, timeout_sec=0.05)
         for phase, load in (("quiet", 0), (f"beside {n_load} CPU-bound processes", n_load)):
@@ -382,21 +371,13 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
                          sum(not r.timing_ok for r in answered),
                          sum(b and r.timing_ok for b, r in zip(beyond, answered)), sum(beyond),
                          1e3 * max((r.max_setpoint_gap for r in answered), default=math.nan)))
+        succeeded = True
     finally:
         for loader in loaders:
             loader.terminate()
         node.destroy_node()
         rclpy.try_shutdown()
-        driver.send_signal(signal.SIGINT)
-        try:
-            driver.wait(10)
-        except subprocess.TimeoutExpired:
-            driver.kill()
-        log.close()
-        emu_conn.send("stop")
-        emu_conn.recv()
-        emu.join(5)
-    shutil.rmtree(workdir, ignore_errors=True)
+        rig.stop(succeeded=succeeded)
     return rows
 
 
