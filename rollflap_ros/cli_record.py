@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
 from rollflap_ros.base import checks
+from rollflap_ros.base.signals import StopRequest, catch_stop
 from rollflap_ros.files.writing import check_output
 
 __all__ = ["add_parser", "run"]
@@ -74,18 +74,9 @@ def _check(args: argparse.Namespace) -> Path:
 def run(args: argparse.Namespace) -> int:
     """Record until ``--duration`` elapses or SIGINT/SIGTERM; print the counts; return the exit status."""
     out = _check(args)
-    # What stopped it, set by the signal handler: a plain list, no lock (a threading.Event's set() takes the event's
-    # lock, and a handler that runs while the main thread holds it inside Event.wait() deadlocks the process).
-    reason: list[str] = []
-
-    def request_stop(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
-        reason.append(signal.Signals(signum).name)
-        # Later signals (a second Ctrl-C, `ros2 launch` forwarding one) must not cut the file short.
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, request_stop)
+    # What stopped it: the first SIGINT/SIGTERM; later ones (a second Ctrl-C, `ros2 launch` forwarding one) are
+    # ignored and must not cut the file short.
+    stop = catch_stop(StopRequest())
 
     import rclpy
     from rclpy.signals import SignalHandlerOptions
@@ -101,14 +92,14 @@ def run(args: argparse.Namespace) -> int:
                             log=say, overwrite=args.overwrite and args.out is not None)
         recorder.start()
         deadline = args.duration
-        while not reason and recorder.running:
+        while not stop.is_set() and recorder.running:
             remaining = None if deadline is None else deadline - recorder.elapsed
             if remaining is not None and remaining <= 0:
-                reason.append("duration")
+                stop.set("duration")
                 break
             # A signal's handler runs at once (in this, the main, thread); the loop sees it within 0.1 s.
             time.sleep(0.1 if remaining is None else min(0.1, remaining))
-        summary = recorder.stop(reason=reason[0] if reason else "shutdown")
+        summary = recorder.stop(reason=stop.signal_name or "shutdown")
     finally:
         rclpy.try_shutdown()
     print(summary.table())

@@ -14,13 +14,14 @@ import errno
 import os
 import select
 import shutil
-import signal
 import tempfile
 import threading
 import time
 import tty
 import weakref
 from typing import Callable, Sequence
+
+from rollflap_ros.base.signals import StopRequest, catch_stop
 
 __all__ = ["PtyDevice", "StopRequest", "run_from_command_line", "stop_on_signals"]
 
@@ -181,23 +182,6 @@ class PtyDevice(abc.ABC):
         """Reset the device state on replug."""
 
 
-class StopRequest:
-    """Set by a signal handler, read by the main loop: a plain flag, no lock.
-
-    Not a ``threading.Event``: ``Event.set()`` takes the event's lock, and a handler that runs while the main thread
-    holds it (inside ``Event.wait()``, between waking up and returning) deadlocks the process for good.
-    """
-
-    def __init__(self) -> None:
-        self.signal_name = ""
-
-    def set(self, signal_name: str = "stop") -> None:
-        self.signal_name = self.signal_name or signal_name
-
-    def is_set(self) -> bool:
-        return bool(self.signal_name)
-
-
 def stop_on_signals() -> StopRequest:
     """Make SIGINT and SIGTERM set the returned flag instead of ending the process (main thread only).
 
@@ -207,20 +191,9 @@ def stop_on_signals() -> StopRequest:
     once more).
     """
     global _STOP
-    if _STOP is not None:
-        return _STOP
-    stop = StopRequest()
-
-    def request_stop(signum, frame) -> None:  # noqa: ARG001 - signal handler signature
-        stop.set(signal.Signals(signum).name)
-        # Ignored from now on, also while the interpreter finalises.
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, request_stop)
-    _STOP = stop
-    return stop
+    if _STOP is None:
+        _STOP = catch_stop(StopRequest())
+    return _STOP
 
 
 _STOP: StopRequest | None = None
