@@ -120,12 +120,21 @@ def parameter(context, node_name: str, name: str):
 
 
 def test_sim_launch_flies_a_command_and_its_time_mode_argument_wins(ros_context, launch_file):
-    launched = launch_file("sim.launch.py", time_mode="fast")
+    # Trials from rest, so that the flown roll is the prediction's to 0.05 deg whichever command fly_one's is: in the
+    # continuous default, a command flown before it (its result lost to discovery) leaves the wings at its end pose,
+    # and their way back rolls the body (0.1934 rad flown for 0.2 in such a run).
+    launched = launch_file("sim.launch.py", time_mode="fast", trial_from_rest="true")
     result = fly_one(ros_context)
     assert result.status == "flown", launched.output()
     assert result.flown_roll == pytest.approx(0.2, abs=math.radians(0.05))
     assert parameter(ros_context, "/sim", "time_mode").string_value == "fast"
+    assert parameter(ros_context, "/sim", "trial_from_rest").bool_value is True
     assert parameter(ros_context, "/planner", "use_sim_time").bool_value is True
+
+
+def test_sim_launch_runs_the_sim_continuous_by_default(ros_context, launch_file):
+    launch_file("sim.launch.py", time_mode="fast")
+    assert parameter(ros_context, "/sim", "trial_from_rest").bool_value is False
 
 
 def test_sim_launch_with_record_writes_the_run_to_mcap(ros_context, launch_file, tmp_path):
