@@ -331,18 +331,18 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
     # The driver as hil.launch.py starts it for the rig: every other parameter at its shipped default.
     rig = RigAndDriver(context, prefix="rollflap-bench-timing-", driver_args=[])
     emu_conn = rig.emu_conn
-    rclpy.init()
-    node = rclpy.create_node("bench_driver_timing")
-    results: list = []
-    node.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
-    states: deque = deque(maxlen=100)  # the latest roll_state messages
-    node.create_subscription(RollState, "/roll_state", lambda m: states.append(m), qos_profile_sensor_data)
-    profiles = node.create_publisher(DownstrokeProfile, "/downstroke_profile", RELIABLE_QOS)
-    change = node.create_client(ChangeState, "/driver/change_state")
     rows = []
     loaders = []
-    succeeded = False
-    try:
+    succeeded, node = False, None
+    try:  # from here on, whatever fails, the driver and the emulator are stopped
+        rclpy.init()
+        node = rclpy.create_node("bench_driver_timing")
+        results: list = []
+        node.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
+        states: deque = deque(maxlen=100)  # the latest roll_state messages
+        node.create_subscription(RollState, "/roll_state", lambda m: states.append(m), qos_profile_sensor_data)
+        profiles = node.create_publisher(DownstrokeProfile, "/downstroke_profile", RELIABLE_QOS)
+        change = node.create_client(ChangeState, "/driver/change_state")
         if not change.wait_for_service(timeout_sec=20.0):
             raise RuntimeError("driver_node did not come up")
         for tid in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
@@ -375,7 +375,8 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
     finally:
         for loader in loaders:
             loader.terminate()
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
         rig.stop(succeeded=succeeded)
     return rows
