@@ -64,7 +64,8 @@ def main() -> int:
     domain = isolate_ros_environment()
     work = Path(tempfile.mkdtemp(prefix="bench_campaign-"))
     nodes = [NodeProcess([installed_executable("planner_node")], work / "planner.log"),
-             NodeProcess([installed_executable("sim_node"), "--ros-args", "-p", "time_mode:=fast"], work / "sim.log")]
+             NodeProcess([installed_executable("sim_node"), "--ros-args", "-p", "time_mode:=fast",
+                         "-p", "trial_from_rest:=true"], work / "sim.log")]  # trials from rest, as measured in the README
     try:
         from rollflap_ros.cli import main as rollflap
 

@@ -150,7 +150,9 @@ def bench_inprocess(n_strokes: int) -> list[tuple[str, float, float, str]]:
 # ----------------------------------------------------------------------------------------------- child processes
 
 def _start_sim(log_dir: Path, name: str, *overrides: str) -> NodeProcess:
-    args = [installed_executable("sim_node"), "--ros-args", "-p", "c_star:=1.0", "-p", f"stroke_duration:={STROKE_DURATION}"]
+    # Trials from rest, as the in-process rows: what is measured is the stroke, not the wings' way back before it.
+    args = [installed_executable("sim_node"), "--ros-args", "-p", "c_star:=1.0", "-p", f"stroke_duration:={STROKE_DURATION}",
+            "-p", "trial_from_rest:=true"]
     for override in overrides:
         args += ["-p", override]
     return NodeProcess(args, log_dir / f"{name}.log")

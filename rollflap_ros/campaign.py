@@ -462,6 +462,9 @@ class TrialRecord:
 
 
 CSV_FIELDS: tuple[str, ...] = tuple(f.name for f in fields(TrialRecord))
+# The columns of a trials.csv written before the StrokeResult told its timing: read back with timing_ok None and
+# max_setpoint_gap NaN (unknown), so that such a campaign can be resumed; it is rewritten with CSV_FIELDS.
+_CSV_FIELDS_BEFORE_TIMING: tuple[str, ...] = tuple(f for f in CSV_FIELDS if f not in ("timing_ok", "max_setpoint_gap"))
 _INT_FIELDS = {"index", "repeat", "command_id", "setpoints_rejected", "setpoints_clamped", "setpoints_rate_limited",
                "run"}
 _STR_FIELDS = {"trial_id", "kind", "status", "reason", "servo_model", "recording"}
@@ -556,15 +559,21 @@ def read_trials_csv(*, path: str | os.PathLike[str]) -> list[TrialRecord]:
     records = []
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
-        header = next(reader, None)
-        if tuple(header or ()) != CSV_FIELDS:
+        header = tuple(next(reader, None) or ())
+        if header not in (CSV_FIELDS, _CSV_FIELDS_BEFORE_TIMING):
+            missing = [name for name in CSV_FIELDS if name not in header]
+            unknown = [name for name in header if name not in CSV_FIELDS]
+            detail = "; ".join(part for part in (
+                f"missing {', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}" if missing else "",
+                f"unknown {', '.join(shown(name) for name in unknown[:5])}{' ...' if len(unknown) > 5 else ''}"
+                if unknown else "") if part) or "the columns in another order"
             raise PlanError(f"{path} is not a campaign's trials.csv (its first line is not the {len(CSV_FIELDS)} "
-                            "column names)")
+                            f"column names: {detail})")
         for row in reader:
             where = f"{path}, line {reader.line_num}"
-            if len(row) != len(CSV_FIELDS):
-                raise PlanError(f"{where}: {len(row)} cells; a row has {len(CSV_FIELDS)}")
-            values = {name: _cell(cell, name, where) for name, cell in zip(CSV_FIELDS, row)}
+            if len(row) != len(header):
+                raise PlanError(f"{where}: {len(row)} cells; a row has {len(header)}")
+            values = {name: _cell(cell, name, where) for name, cell in zip(header, row)}
             if values["status"] not in STATUSES:
                 raise PlanError(f"{where}: status {shown(values['status'])} is not one of {', '.join(STATUSES)}")
             if values["kind"] not in ("roll", "open_loop"):

@@ -302,6 +302,31 @@ def test_a_tampered_trials_csv_is_refused_with_the_line_and_column(tmp_path, edi
     assert len(str(error.value)) < 400  # never the cell itself when it is long
 
 
+def test_a_trials_csv_of_the_version_before_the_timing_columns_reads_back_with_them_unknown(tmp_path):
+    """A campaign begun before StrokeResult told its timing can be resumed: its rows read back with timing_ok None
+    and max_setpoint_gap NaN; any other set of columns is refused, naming what is missing or unknown."""
+    import csv
+    import io
+
+    old = [name for name in CSV_FIELDS if name not in ("timing_ok", "max_setpoint_gap")]
+    assert len(old) == len(CSV_FIELDS) - 2
+    record = _record("roll00.r0", 0, requested_roll_deg=10.0, flown_roll_deg=9.9, timing_ok=True,
+                     max_setpoint_gap=0.002)
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=old, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerow({k: ("" if v is None else v) for k, v in record.to_json().items()})
+    path = tmp_path / "trials.csv"
+    path.write_text(text.getvalue())
+    (back,) = read_trials_csv(path=path)
+    assert back.flown_roll_deg == 9.9 and back.timing_ok is None and math.isnan(back.max_setpoint_gap)
+    write_trials_csv(path=path, records=[back])  # rewritten with every column
+    assert path.read_text().splitlines()[0].split(",") == list(CSV_FIELDS)
+    path.write_text(",".join([*old[:-1], "colour"]) + "\n")
+    with pytest.raises(PlanError, match="missing timing_ok, max_setpoint_gap, recording; unknown 'colour'"):
+        read_trials_csv(path=path)
+
+
 def test_a_row_with_missing_cells_and_a_non_regular_trials_csv_are_refused(tmp_path):
     plan, out = _campaign_folder(tmp_path)
     lines = (out / "trials.csv").read_text().splitlines()

@@ -23,10 +23,14 @@ RIGS = ("/rig_a", "/rig_b")
 
 
 def test_two_rigs_in_two_namespaces_answer_and_fly_only_their_own_commands(ros_context, start_process):
+    # The sims fly trials from rest: each command's roll is its prediction's whichever warm-up command is flown (in the
+    # continuous default a command flown before it leaves the wings at its end pose, and their way back rolls the body).
+    trials = {"planner_node": [], "sim_node": ["-p", "trial_from_rest:=true"]}
     for namespace in RIGS:
         for executable in ("planner_node", "sim_node"):
             start_process([installed_executable(executable), "--ros-args", "--params-file", PARAMS_FILE,
-                           "-r", f"__ns:={namespace}"], name=f"{executable}{namespace.replace('/', '_')}")
+                           *trials[executable], "-r", f"__ns:={namespace}"],
+                          name=f"{executable}{namespace.replace('/', '_')}")
     node = rclpy.create_node("namespace_probe", context=ros_context)
     executor = rclpy.executors.SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
