@@ -45,8 +45,10 @@ Never hung, never fooled. Every wait ends by its timeout, a cancel (or a newer g
 time); a cancel ends every wait in which no stroke is in the air. A StrokeResult counts only if
 :func:`~rollflap_ros.control.timing.result_problem` finds nothing wrong: the id of the stroke in the air, stamped
 between the rig time of the profile's publication and ``RESULT_STAMP_MARGIN`` after the newest ``roll_state`` (the
-sim stamps it with its physics time, the driver with its clock now); any other is counted (``results_ignored``) and
-ignored, and the wait for the real one goes on within ``result_timeout``. The action's goal, cancel and result
+sim stamps it with its physics time, the driver with its clock now); one stamped further ahead than that is judged again
+as roll_state catches up (a fast sim's clock runs ahead of a lagging reader) and counted as ignored if it never fits;
+any other is counted (``results_ignored``) and ignored, and the wait for the real one goes on within
+``result_timeout``. The action's goal, cancel and result
 services are reliable and KEEP_ALL (the default keeps the last 10 requests not yet taken and drops the rest: a burst
 of 200 goals went 178 unanswered); the server holds :data:`MAX_GOALS_HELD` goals and rejects any beyond them at
 once (``goals_rejected``).
@@ -107,7 +109,8 @@ from rollflap_ros.control.continuity import recentring
 from rollflap_ros.control.cycle import coast, plan_cycle
 from rollflap_ros.control.goal import (MAX_STROKES_RANGE, TOLERANCE_RANGE, GoalSettings, goal_settings, hold_check,
                                        reached)
-from rollflap_ros.control.timing import CYCLE_MARGIN, CycleTiming, result_problem, roll_line, wait_limit
+from rollflap_ros.control.timing import (CYCLE_MARGIN, RESULT_STAMP_MARGIN, CycleTiming, result_problem, roll_line,
+                                         wait_limit)
 from rollflap_ros.domain.outcome import FLOWN
 from rollflap_ros.messages import ANSWER_QOS, PLAN_SERVICE_QOS, RELIABLE_QOS, cycle_profile, plan_from_profile
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
@@ -262,6 +265,9 @@ class ControllerNode(Node):
         self._seq = 0
         self._results: OrderedDict[int, tuple[StrokeResult, int]] = OrderedDict()  # id -> (result, states seen)
         self._expected: tuple[int, float] | None = None  # the stroke in the air: (command id, rig time published)
+        # Results of the stroke in the air stamped ahead of the newest roll_state by more than the margin: judged again
+        # as roll_state catches up (a fast sim's clock runs ahead of a lagging reader), ignored when the wait ends.
+        self._early: list[tuple[StrokeResult, float]] = []
         self._held = 0  # goals accepted and without a result yet
         self._cycles = 0
         self._newest = None          # the goal handle accepted last: every older goal ends at its next check
@@ -336,6 +342,11 @@ class ControllerNode(Node):
             newest = self._samples[-1].t if self._samples else math.nan
             problem = result_problem(command_id=msg.command_id, stamp=stamp, expected_id=expected_id,
                                      published=published, newest=newest)
+            if problem and not result_problem(command_id=msg.command_id, stamp=stamp, expected_id=expected_id,
+                                              published=published, newest=math.inf):
+                self._early.append((msg, stamp))  # only ahead of the roll_state read so far: judged again later
+                self._cond.notify_all()
+                return
             if problem:
                 self._counts["results_ignored"] += 1
             else:
@@ -764,14 +775,39 @@ class ControllerNode(Node):
         """The StrokeResult of ``command_id`` and the roll_state arrival count when it came."""
         deadline = time.monotonic() + timeout
         with self._cond:
-            while command_id not in self._results:
-                left = deadline - time.monotonic()
-                if self._destroyed.is_set():
-                    raise _GoalEnded(SHUTTING_DOWN)
-                if left <= 0.0:
-                    raise _GoalEnded(f"no StrokeResult for command {command_id} within {timeout:g} s")
-                self._cond.wait(min(left, POLL))
-            return self._results.pop(command_id)
+            try:
+                while command_id not in self._results:
+                    self._judge_early()
+                    if command_id in self._results:
+                        break
+                    left = deadline - time.monotonic()
+                    if self._destroyed.is_set():
+                        raise _GoalEnded(SHUTTING_DOWN)
+                    if left <= 0.0:
+                        raise _GoalEnded(f"no StrokeResult for command {command_id} within {timeout:g} s")
+                    self._cond.wait(min(left, POLL))
+                return self._results.pop(command_id)
+            finally:
+                ignored, self._early = self._early, []  # early results that never fitted: a forger's, or a second
+                self._counts["results_ignored"] += len(ignored)
+                for msg, stamp in ignored:
+                    self.get_logger().warning(f"StrokeResult ignored ({msg.status}): stamped {stamp:.3f} s, never "
+                                              f"reached by roll_state within {RESULT_STAMP_MARGIN:g} s",
+                                              throttle_duration_sec=1.0)
+
+    def _judge_early(self) -> None:
+        """Accept the first early result that the roll_state read since has caught up with (lock held)."""
+        if not self._early or self._expected is None or not self._samples:
+            return
+        expected_id, published = self._expected
+        newest = self._samples[-1].t
+        for k, (msg, stamp) in enumerate(self._early):
+            if not result_problem(command_id=msg.command_id, stamp=stamp, expected_id=expected_id,
+                                  published=published, newest=newest):
+                del self._early[k]
+                self._results[msg.command_id] = (msg, self._seq)
+                self._expected = None  # one result per stroke
+                return
 
     def _call(self, client, request, *, timeout: float, what: str):
         """A service call from the goal's thread: its response, or _GoalEnded with why there is none."""
