@@ -134,6 +134,21 @@ class RigAndDriver:
 
 # ------------------------------------------------------------------------------------------------------- helpers
 
+def change_state(node, client, transition_id: int, *, timeout: float = 15.0) -> None:
+    """Ask the driver for a lifecycle transition through ``client`` (ChangeState), spinning ``node``; RuntimeError
+    if it is refused or unanswered within ``timeout`` [s] (the driver's log says why)."""
+    import rclpy
+    from lifecycle_msgs.msg import Transition
+    from lifecycle_msgs.srv import ChangeState
+
+    future = client.call_async(ChangeState.Request(transition=Transition(id=transition_id)))
+    end = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    if not (future.done() and future.result().success):
+        raise RuntimeError(f"driver transition {transition_id} failed (see its log)")
+
+
 def jitter(periods: np.ndarray, period: float) -> tuple[float, float, float]:
     """(p50, p99, max) of |T - period| in ms."""
     dev = np.abs(periods - period) * 1e3
@@ -202,12 +217,7 @@ def _drive(driver, emu_conn, seconds: float, n_profiles: int) -> tuple[list[tupl
             rclpy.spin_once(node, timeout_sec=min(0.01, max(0.0, end - time.monotonic())))
 
     def transition(tid: int) -> None:
-        future = change.call_async(ChangeState.Request(transition=Transition(id=tid)))
-        end = time.monotonic() + 15
-        while not future.done() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        if not (future.done() and future.result().success):
-            raise RuntimeError(f"driver transition {tid} failed (see its log)")
+        change_state(node, change, tid)
 
     try:
         if not change.wait_for_service(timeout_sec=20.0):
@@ -346,12 +356,7 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
         if not change.wait_for_service(timeout_sec=20.0):
             raise RuntimeError("driver_node did not come up")
         for tid in (Transition.TRANSITION_CONFIGURE, Transition.TRANSITION_ACTIVATE):
-            future = change.call_async(ChangeState.Request(transition=Transition(id=tid)))
-            end = time.monotonic() + 15
-            while not future.done() and time.monotonic() < end:
-                rclpy.spin_once(node, timeout_sec=0.05)
-            if not (future.done() and future.result().success):
-                raise RuntimeError(f"driver transition {tid} failed")
+            change_state(node, change, tid)
         while profiles.get_subscription_count() == 0:
             rclpy.spin_once(node, timeout_sec=0.05)
         for phase, load in (("quiet", 0), (f"beside {n_load} CPU-bound processes", n_load)):

@@ -377,3 +377,14 @@ def test_a_bad_value_in_a_huge_plan_is_named_not_echoed(tmp_path):
     with pytest.raises(PlanError, match=r"unknown key\(s\) k0, k1, k10, k100, k101 and 995 more") as error:
         load_plan(path=path)
     assert len(str(error.value)) < 300
+
+
+@pytest.mark.parametrize("gap", [math.nan, math.inf, -math.inf, 1e308])
+def test_a_rigs_timing_fields_of_any_value_round_trip_through_trials_csv(tmp_path, gap):
+    """A StrokeResult's timing fields come from whichever rig answered: a non-finite gap is written empty and reads
+    back NaN, a huge one reads back as itself, and the flag as itself."""
+    path = tmp_path / "trials.csv"
+    write_trials_csv(path=path, records=[_record("roll00.r0", 0, timing_ok=False, max_setpoint_gap=gap)])
+    (back,) = read_trials_csv(path=path)
+    assert back.timing_ok is False
+    assert back.max_setpoint_gap == gap if math.isfinite(gap) else math.isnan(back.max_setpoint_gap)
