@@ -19,9 +19,13 @@ Measured (all clocks are CLOCK_MONOTONIC of this machine: ``time.monotonic`` and
   at the driver (``achieved_rate_hz`` and ``period_jitter_p99_s`` of ``/diagnostics``, per 1 s window), against the
   baseline timer's periods.
 
+The stream figures are taken with the emulated rig's firmware on rig link v2 (every stroke streamed: what they
+measure); on v3 the rig plays strokes itself and the stream only carries holds and ``/wing_commands``.
+
 With ``--timing``, instead: the same strokes through the driver (its shipped defaults) and the emulated rig (the
 planner's own model, C* = 1, I* = 0, so that the prediction is the truth), first quiet and then with ``--load`` (2)
-CPU-bound processes beside them (plain ``while True`` loops at the driver's own priority, bounded by the run). Each
+CPU-bound processes beside them (plain ``while True`` loops at the driver's own priority, bounded by the run), with
+the rig on link v3 (it plays each stroke on its own clock) and then on v2 (the driver streams it: the baseline). Each
 stroke is a planned roll (±10 to ±30 deg, 0.1 s), flown from rest (the rig re-centred before each). Per phase it
 prints: strokes, worst |flown - predicted|, strokes not ``timing_ok``, and strokes beyond 0.25 deg + 2 % of the
 prediction that were reported ``timing_ok`` (the figure that must be 0: a bent stroke reported as played on time).
@@ -45,6 +49,8 @@ from collections import deque
 from pathlib import Path
 
 import numpy as np
+
+from rollflap_ros.harness.load import cpu_load
 
 REPO = Path(__file__).resolve().parents[1]
 RATE = 500.0
@@ -71,15 +77,15 @@ def _baseline_timer(conn, rate: float, seconds: float) -> None:
     rclpy.try_shutdown()
 
 
-def _emulator(conn, port: str) -> None:
-    """Child: the rig emulator (C* = 1, I* = 0) at ``port``; answers "log" with the SETPOINT receive times and
-    values, and "recentre" by putting the body back at rest at 0."""
+def _emulator(conn, port: str, version: int) -> None:
+    """Child: the rig emulator (C* = 1, I* = 0) at ``port``, its firmware speaking rig link ``version``; answers "log"
+    with the SETPOINT receive times and values, and "recentre" by putting the body back at rest at 0."""
     from rollflap_ros.harness.isolation import isolate_ros_environment
 
     isolate_ros_environment()  # no rclpy here; called anyway so that every process of the bench is set up alike
     from rollflap_ros.emulators.rig import RigEmulator
 
-    rig = RigEmulator(port=port)
+    rig = RigEmulator(port=port, version=version)
     rig.start()
     conn.send(rig.pty_path)
     try:
@@ -99,11 +105,11 @@ class RigAndDriver:
     """The emulated rig in a child process and the installed driver_node streaming to it (rig backend, 1 Mbaud, the
     example calibration, plus ``driver_args``), in a temporary folder kept only when the run fails."""
 
-    def __init__(self, context, *, prefix: str, driver_args: list[str]) -> None:
+    def __init__(self, context, *, prefix: str, driver_args: list[str], version: int = 3) -> None:
         self.workdir = Path(tempfile.mkdtemp(prefix=prefix))
         port = str(self.workdir / "rig-tty")
         self.emu_conn, child = context.Pipe()
-        self.emu = context.Process(target=_emulator, args=(child, port), daemon=True)
+        self.emu = context.Process(target=_emulator, args=(child, port, version), daemon=True)
         self.emu.start()
         self.emu_conn.recv()
         self.log = open(self.workdir / "driver.log", "w")
@@ -183,7 +189,7 @@ def run(seconds: float, n_profiles: int) -> tuple[list[tuple], list[float], int,
     # 2. The driver streaming to the emulated rig.
     rig = RigAndDriver(context, prefix="rollflap-bench-driver-", driver_args=[
         "-p", f"stream_rate:={RATE}", "-p", "settle_time:=0.001", "-p", "preposition_speed:=50.0",
-        "-p", "watchdog_timeout:=0.1"])
+        "-p", "watchdog_timeout:=0.1"], version=2)
     succeeded = False
     try:
         driven_rows, latencies, n_published, driver_lat = _drive(rig.driver, rig.emu_conn, seconds, n_profiles)
@@ -280,12 +286,6 @@ def _drive(driver, emu_conn, seconds: float, n_profiles: int) -> tuple[list[tupl
 ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # the HIL roll test's bound of a stroke flown as planned
 
 
-def _spin_load(seconds: float) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        pass
-
-
 def _timing_phase(node, profiles, results: list, states: deque, emu_conn, plans: list, *, first_id: int) -> list:
     """Fly each of ``plans`` (RollPlan) from rest; return their StrokeResults (None where none came in 10 s)."""
     import rclpy
@@ -314,9 +314,10 @@ def _timing_phase(node, profiles, results: list, states: deque, emu_conn, plans:
     return out
 
 
-def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
+def run_timing(n_strokes: int, n_load: int, *, version: int) -> list[tuple]:
     """Rows (phase, strokes, flown, worst |flown - predicted| [deg], not timing_ok, beyond the bound yet timing_ok,
-    beyond the bound, worst setpoint gap [ms]) of the quiet and the loaded phase."""
+    beyond the bound, worst setpoint gap [ms]) of the quiet and the loaded phase, with the emulated rig's firmware
+    speaking rig link ``version`` (3: it plays the strokes; 2: the driver streams them)."""
     from rollflap_ros.harness.isolation import isolate_ros_environment
 
     isolate_ros_environment()
@@ -339,10 +340,9 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
     plans = [planner.plan(roll=math.radians(rolls[k % len(rolls)]), stroke_duration=0.1) for k in range(n_strokes)]
     context = multiprocessing.get_context("spawn")
     # The driver as hil.launch.py starts it for the rig: every other parameter at its shipped default.
-    rig = RigAndDriver(context, prefix="rollflap-bench-timing-", driver_args=[])
+    rig = RigAndDriver(context, prefix="rollflap-bench-timing-", driver_args=[], version=version)
     emu_conn = rig.emu_conn
     rows = []
-    loaders = []
     succeeded, node = False, None
     try:  # from here on, whatever fails, the driver and the emulator are stopped
         rclpy.init()
@@ -360,26 +360,19 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
         while profiles.get_subscription_count() == 0:
             rclpy.spin_once(node, timeout_sec=0.05)
         for phase, load in (("quiet", 0), (f"beside {n_load} CPU-bound processes", n_load)):
-            loaders = [context.Process(target=_spin_load, args=(30.0 + 1.5 * n_strokes,), daemon=True)
-                       for _ in range(load)]
-            for loader in loaders:
-                loader.start()
-            flown = _timing_phase(node, profiles, results, states, emu_conn, plans, first_id=1000 * (len(rows) + 1))
-            for loader in loaders:
-                loader.terminate()
-                loader.join(5)
+            with cpu_load(processes=load, seconds=30.0 + 1.5 * n_strokes):
+                flown = _timing_phase(node, profiles, results, states, emu_conn, plans,
+                                      first_id=1000 * (len(rows) + 1))
             answered = [r for r in flown if r is not None and r.status == "flown"]
             errors = [abs(r.flown_roll - r.predicted_roll) for r in answered]
             beyond = [abs(r.flown_roll - r.predicted_roll) > ABSOLUTE + RELATIVE * abs(r.predicted_roll)
                       for r in answered]
-            rows.append((phase, len(plans), len(answered), math.degrees(max(errors, default=math.nan)),
+            rows.append((f"v{version}, {phase}", len(plans), len(answered), math.degrees(max(errors, default=math.nan)),
                          sum(not r.timing_ok for r in answered),
                          sum(b and r.timing_ok for b, r in zip(beyond, answered)), sum(beyond),
                          1e3 * max((r.max_setpoint_gap for r in answered), default=math.nan)))
         succeeded = True
     finally:
-        for loader in loaders:
-            loader.terminate()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
@@ -388,15 +381,16 @@ def run_timing(n_strokes: int, n_load: int) -> list[tuple]:
 
 
 def main_timing(n_strokes: int, n_load: int) -> int:
-    rows = run_timing(n_strokes, n_load)
+    rows = run_timing(n_strokes, n_load, version=3) + run_timing(n_strokes, n_load, version=2)
     print(f"driver_node (shipped defaults, rig backend, stream_rate {RATE:.0f} Hz) -> emulated rig (the planner's "
           f"model): planned strokes of 0.1 s, each from rest; load average {os.getloadavg()[0]:.2f} at the end")
-    print(f"{'phase':<34}{'strokes':>8}{'flown':>6}{'worst err deg':>14}{'not timing_ok':>14}"
+    print(f"{'rig link, phase':<38}{'strokes':>8}{'flown':>6}{'worst err deg':>14}{'not timing_ok':>14}"
           f"{'beyond bound':>13}{'beyond, timing_ok':>18}{'worst gap ms':>13}")
     for phase, n, flown, worst, late, fooled, beyond, gap in rows:
-        print(f"{phase:<34}{n:>8}{flown:>6}{worst:>14.3f}{late:>14}{beyond:>13}{fooled:>18}{gap:>13.1f}")
+        print(f"{phase:<38}{n:>8}{flown:>6}{worst:>14.3f}{late:>14}{beyond:>13}{fooled:>18}{gap:>13.1f}")
     print("  bound: 0.25 deg + 2 % of the prediction (the HIL roll test's); 'beyond, timing_ok' must be 0: a bent "
           "stroke reported as played on time")
+    print("  v3: the rig plays each stroke on its own clock; v2 (the baseline): the driver streams it at 500 Hz")
     return 0
 
 

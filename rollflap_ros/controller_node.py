@@ -893,6 +893,7 @@ class ControllerNode(Node):
             estimates, note = self._estimator.estimates, self._estimator.note
             rejected = self._estimator.rejected
             flying = self._flying.locked()
+            heard = self._seq  # roll_states received since start: 0 means the rig is not heard (yet)
         problems = []
         if counts["internal_errors"]:
             problems.append(f"{counts['internal_errors']} internal errors")
@@ -905,7 +906,8 @@ class ControllerNode(Node):
             problems.append(f"{counts['results_ignored']} StrokeResults ignored (not the stroke in the air)")
         level = (DiagnosticStatus.ERROR if counts["internal_errors"] else DiagnosticStatus.WARN if problems
                  else DiagnosticStatus.OK)
-        values = [*counts.items(), ("goal_active", flying), ("roll_state_publishers", sources), ("c_star_estimate", estimates.c_star),
+        values = [*counts.items(), ("goal_active", flying), ("roll_state_publishers", sources),
+                  ("roll_states_received", heard), ("c_star_estimate", estimates.c_star),
                   ("i_star_estimate", estimates.i_star), ("u_star_estimate", estimates.u_star),
                   ("cycles_left_out", rejected), ("estimates_note", note), ("adapt", self._values["adapt"])]
         status = DiagnosticStatus(level=level, name=DIAGNOSTICS_NAME, hardware_id="roll_controller",

@@ -46,7 +46,8 @@ from rollflap_ros.hardware.dynamixel_backend import DynamixelBackend, bus_watchd
 from rollflap_ros.hardware.maestro_backend import MaestroBackend
 from rollflap_ros.hardware.rig_backend import RigBackend
 from rollflap_ros.hardware.serial_link import LinkState, check_port
-from rollflap_ros.hardware.streamer import SetpointStreamer, timing_problem
+from rollflap_ros.hardware.stream_thread import StreamThread
+from rollflap_ros.hardware.streamer import SetpointStreamer, TickReport, timing_problem
 from rollflap_ros.hardware.stroke_player import StrokePlayer
 from rollflap_ros.messages import (RELIABLE_QOS, ROLL_JOINT, WING_JOINTS, publish_result, refused_msg, result_msg,
                                    ticket_from_msg)
@@ -74,14 +75,23 @@ DRIVER_PARAMS = (
               1, 10000),
     ParamSpec("result_delay", 0.03, "after a stroke's end at the device (its planned end plus the device's playout "
               "delay), wait this long for the telemetry of its end before reporting the result", "s", 0.0, 1.0),
+    ParamSpec("realtime_priority", 0, "0: the stream thread runs at normal priority; 1..99: it asks for SCHED_FIFO at "
+              "that priority (needs an rtprio limit: README, 'Real-time streaming'; refused, it runs at normal "
+              "priority and /diagnostics says why)", "", 0, 99),
+    ParamSpec("stroke_lead", 0.05, "a rig on protocol v3 plays each stroke itself: it is sent this long before its "
+              "start (a stroke that reaches the rig later is refused, with the reason, not started late)", "s",
+              0.001, 0.5),
 )
 BACKEND_CLASSES: dict[str, type[ServoBackend]] = {"maestro": MaestroBackend, "dynamixel": DynamixelBackend,
                                                   "rig": RigBackend}
 # Longest parking after SIGINT/SIGTERM [s]: the wings park at preposition_speed, faster if that would not reach the
 # safe pose in time (never above the calibrated speed limit), so that node_main's grace period ends with them parked.
 EXIT_PARK_TIME = 0.6 * EXIT_GRACE
-# Longest blocking park in cleanup or shutdown when the timer's parking has not finished yet [s].
+# Longest blocking park in cleanup or shutdown when the stream thread's parking has not finished yet [s].
 CLOSE_PARK_TIMEOUT = 3.0
+# The interpreter's thread switch interval in the driver's process [s]: the stream thread waits at most about this
+# long for the GIL when the executor's thread runs Python (the default, 5 ms, is most of a stroke's 6 ms gap budget).
+SWITCH_INTERVAL = 0.0005
 # The answer to a command while an e-stop is latched (the e-stop also takes the node to inactive).
 ESTOP_REFUSAL = "e-stop latched: the servos are cut; activate the driver to resume"
 
@@ -135,7 +145,8 @@ def _refuse_unavailable_transitions(node: LifecycleNode) -> None:
 
 
 class DriverNode(LifecycleNode):
-    """The ``driver`` node: parameters, topics, the e-stop service and timers around a :class:`SetpointStreamer`."""
+    """The ``driver`` node: parameters, topics, the e-stop service, a diagnostics timer and the stream thread around a
+    :class:`SetpointStreamer`."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__("driver", **kwargs)
@@ -150,6 +161,7 @@ class DriverNode(LifecycleNode):
                 self.declare_parameter(spec.name, spec.default, spec.descriptor(), ignore_override=True)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._streamer: SetpointStreamer | None = None
+        self._stream: StreamThread | None = None  # ticks the streamer, apart from the executor (configure..cleanup)
         self._values: dict = {}
         self._owned_timers: list = []
         self._owned_publishers: list = []
@@ -185,7 +197,8 @@ class DriverNode(LifecycleNode):
             player = StrokePlayer(watchdog_timeout=values["watchdog_timeout"], settle_time=values["settle_time"],
                                   preposition_speed=values["preposition_speed"])
             streamer = SetpointStreamer(backend=backend, player=player, period=1.0 / values["stream_rate"],
-                                        result_delay=values["result_delay"], park_speed=values["preposition_speed"])
+                                        result_delay=values["result_delay"], park_speed=values["preposition_speed"],
+                                        stroke_lead=values["stroke_lead"])
             backend.open(port=values["port"], baud=values["baud"])
         except (ValueError, OSError, serial.SerialException, DeviceError) as error:
             self.get_logger().error(f"configure failed: {error}")
@@ -196,8 +209,14 @@ class DriverNode(LifecycleNode):
         self._results = self.create_publisher(StrokeResult, "stroke_result", RELIABLE_QOS)
         self._diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._owned_publishers = [self._roll_state, self._joint_states, self._results, self._diagnostics]
-        self._owned_timers = [self.create_timer(1.0 / values["stream_rate"], self._on_stream_tick),
-                              self.create_timer(1.0, self._publish_diagnostics)]
+        self._owned_timers = [self.create_timer(1.0, self._publish_diagnostics)]
+        # The stream runs in a thread of its own with absolute deadlines: a busy executor (recording, diagnostics, a
+        # flood of wing_commands) cannot delay a setpoint. Every callback below that touches the streamer holds its
+        # lock.
+        self._stream = StreamThread(tick=self._tick, deliver=self._deliver, period=1.0 / values["stream_rate"],
+                                    on_error=self._on_stream_error, realtime_priority=values["realtime_priority"],
+                                    name="driver-stream")
+        self._stream.start()
         self.get_logger().info(f"configured: {values['backend']} on {values['port']} at {values['baud']} baud")
         if isinstance(backend, DynamixelBackend) and not backend.bus_watchdog_units:
             self.get_logger().warning("the servos refused a Bus Watchdog (firmware before v38?): if this host dies "
@@ -206,18 +225,21 @@ class DriverNode(LifecycleNode):
 
     def on_activate(self, state: State) -> TransitionCallbackReturn:
         try:
-            self._streamer.activate()  # re-checks the device if an e-stop is latched
+            with self._stream.lock:
+                self._streamer.activate()  # re-checks the device if an e-stop is latched
         except DeviceError as error:
             self.get_logger().error(f"activate failed: {error}")
             return TransitionCallbackReturn.FAILURE
         return super().on_activate(state)
 
     def on_deactivate(self, state: State) -> TransitionCallbackReturn:
-        # The stream timer parks the wings at the safe pose at preposition_speed (at the speed limit at most).
-        if self._exiting:
-            outcomes = self._streamer.deactivate(reason="driver shutting down", park_speed=self._exit_park_speed())
-        else:
-            outcomes = self._streamer.deactivate()
+        # The stream thread parks the wings at the safe pose at preposition_speed (at the speed limit at most).
+        with self._stream.lock:
+            if self._exiting:
+                outcomes = self._streamer.deactivate(reason="driver shutting down",
+                                                     park_speed=self._exit_park_speed())
+            else:
+                outcomes = self._streamer.deactivate()
         self._publish_results(outcomes)
         return super().on_deactivate(state)
 
@@ -236,6 +258,7 @@ class DriverNode(LifecycleNode):
         for timer in self._owned_timers:
             self.destroy_timer(timer)
         self._owned_timers = []
+        self._stop_stream()
         if self._streamer is not None:
             self._publish_results(self._streamer.close(safe_pose=True, timeout=CLOSE_PARK_TIMEOUT))
         self._streamer = None
@@ -247,18 +270,27 @@ class DriverNode(LifecycleNode):
         self._owned_publishers = []
         self._roll_state = self._joint_states = self._results = self._diagnostics = None
 
+    def _stop_stream(self) -> None:
+        """Stop the stream thread and wait for it (the blocking park and the close come after, in this thread)."""
+        if self._stream is not None:
+            if not self._stream.stop(timeout=2.0):
+                self.get_logger().error("the stream thread did not stop within 2 s")
+            self._stream = None
+
     # --- exit (SIGINT / SIGTERM through node_main)
     def begin_exit(self) -> Callable[[], bool]:
-        """Start the wind-down: deactivate (the stream timer parks the wings), then, once parked, shut down through
+        """Start the wind-down: deactivate (the stream thread parks the wings), then, once parked, shut down through
         the lifecycle (the port is closed). Returns a predicate that is true once the node may be destroyed."""
         self._exiting = True
         if self._streamer is not None and self._streamer.active:
             self.trigger_deactivate()
 
         def done() -> bool:
-            streamer = self._streamer
-            if streamer is not None and streamer.parking and streamer.can_move:
-                return False  # still parking (an e-stop or a lost link ends it: nothing can move then)
+            streamer, stream = self._streamer, self._stream
+            if streamer is not None and stream is not None:
+                with stream.lock:
+                    if streamer.parking and streamer.can_move:
+                        return False  # still parking (an e-stop or a lost link ends it: nothing can move then)
             if not self._finalized:
                 self.trigger_shutdown()
             return True
@@ -272,6 +304,7 @@ class DriverNode(LifecycleNode):
 
     def destroy_node(self) -> None:
         if self._streamer is not None:  # node_main's grace ran out before the shutdown transition
+            self._stop_stream()
             self.get_logger().warning("destroyed before the wings were parked: port closed where they are")
             self._streamer.close(safe_pose=False)
             self._streamer = None
@@ -293,8 +326,10 @@ class DriverNode(LifecycleNode):
             self.get_logger().info(f"profile {msg.command_id} has no stroke to fly ({msg.reason})",
                                    throttle_duration_sec=1.0)
             return
-        if not streamer.play(ticket, now=time.monotonic()):
-            self._refuse(msg, ESTOP_REFUSAL if streamer.estopped else "driver not active")
+        with self._stream.lock:
+            played, estopped = streamer.play(ticket, now=time.monotonic()), streamer.estopped
+        if not played:
+            self._refuse(msg, ESTOP_REFUSAL if estopped else "driver not active")
 
     def _refuse(self, msg: DownstrokeProfile, reason: str) -> None:
         self._counts["profiles_refused"] += 1
@@ -314,31 +349,37 @@ class DriverNode(LifecycleNode):
                                       f"{names[:4]} and {len(positions)} positions", throttle_duration_sec=1.0)
             return
         by_name = dict(zip(names, positions))
-        streamer.stream(right=by_name[WING_JOINTS[0]], left=by_name[WING_JOINTS[1]], now=time.monotonic())
+        with self._stream.lock:
+            streamer.stream(right=by_name[WING_JOINTS[0]], left=by_name[WING_JOINTS[1]], now=time.monotonic())
 
     def _on_estop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         if self._streamer is None:
             response.success, response.message = False, "not configured: no device to stop"
             return response
-        outcomes = self._streamer.estop()
+        with self._stream.lock:
+            outcomes = self._streamer.estop()
+            active = self._streamer.active
         response.success = True
         response.message = "servos cut; the driver is inactive until it is activated again"
         self.get_logger().warning("E-STOP: servos cut; activate the driver to resume")
         self._publish_results(outcomes)
-        if self._streamer.active:
+        if active:
             self.trigger_deactivate()  # the latch is not "active": ros2 lifecycle get says so, activate resumes
         return response
 
-    # --- outputs
-    def _on_stream_tick(self) -> None:
-        try:
-            report = self._streamer.tick(now=time.monotonic())
-        except Exception as error:  # noqa: BLE001 - never a crash: report, keep the timer alive
-            self.get_logger().error(f"stream tick failed: {error!r}", throttle_duration_sec=1.0)
-            return
-        if self._streamer.active:
+    # --- outputs (the stream thread's tick, under its lock, and its delivery, without)
+    def _tick(self, now: float) -> tuple[TickReport, bool]:
+        return self._streamer.tick(now=now), self._streamer.active
+
+    def _deliver(self, tick: tuple[TickReport, bool]) -> None:
+        report, active = tick
+        if active:
             self._publish_telemetry(report.frames, now=time.monotonic())
         self._publish_results(report.results)
+
+    def _on_stream_error(self, error: BaseException) -> None:
+        # Never a crash: report, keep the stream alive.
+        self.get_logger().error(f"stream tick failed: {error!r}", throttle_duration_sec=1.0)
 
     def _publish_telemetry(self, frames: tuple[Telemetry, ...], *, now: float) -> None:
         """One RollState and JointState per telemetry frame, stamped with the time the frame describes (``now`` and
@@ -385,9 +426,16 @@ class DriverNode(LifecycleNode):
         return count() if count is not None else self.count_publishers(self._profile_subscription.topic_name)
 
     def _publish_diagnostics(self) -> None:
-        streamer = self._streamer
-        if streamer is None:
+        streamer, stream = self._streamer, self._stream
+        if streamer is None or stream is None:
             return
+        with stream.lock:
+            status = self._diagnostic_status(streamer, stream)
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diagnostics.publish(msg)
+
+    def _diagnostic_status(self, streamer: SetpointStreamer, thread: StreamThread) -> DiagnosticStatus:
         backend = streamer.backend
         stats = backend.stats()
         stream = streamer.take_stats(now=time.monotonic())
@@ -399,6 +447,8 @@ class DriverNode(LifecycleNode):
             level, message = DiagnosticStatus.ERROR, "e-stop latched: servos cut, activate the driver to resume"
         elif streamer.active:
             late = timing_problem(stream, stream_rate=self._values["stream_rate"], gap_budget=streamer.gap_budget)
+            if late and backend.plays_strokes:
+                late += "; the rig plays strokes itself, so only holds and wing_commands are late"
             level, message = (DiagnosticStatus.WARN, f"streaming late: {late}") if late else (DiagnosticStatus.OK,
                                                                                                "streaming")
         else:
@@ -418,6 +468,12 @@ class DriverNode(LifecycleNode):
                   "phase": streamer.phase.value,
                   "active": streamer.active,
                   "device_session": backend.session,
+                  # The stream thread's scheduling ("off", "SCHED_FIFO <p>", or why it was refused) and the deadlines
+                  # it skipped (a tick that ran past them) since configure.
+                  "stream_realtime": thread.realtime,
+                  "stream_deadlines_skipped": thread.skipped,
+                  # Who times a stroke's setpoints: the rig itself (protocol v3) or the host's stream.
+                  "strokes_played_by": "device" if backend.plays_strokes else "host stream",
                   # Publishers of downstroke_profile matched to this driver (a planner, a test client): 0 means no
                   # profile can arrive.
                   "profile_publishers": self._profile_publishers(),
@@ -430,18 +486,19 @@ class DriverNode(LifecycleNode):
                   "setpoints_clamped": stats.angle_clamps,
                   "setpoints_rate_limited": stats.rate_limits,
                   **counts}
+        if isinstance(backend, RigBackend):
+            values["rig_protocol"] = backend.session_version
         if isinstance(backend, DynamixelBackend):
             values["bus_watchdog_s"] = f"{backend.bus_watchdog_units * 0.02:.2f}"
             values["pause_rehandshakes"] = backend.pause_rehandshakes
         status = DiagnosticStatus(level=level, name="rollflap_ros: driver", message=message,
                                   hardware_id=f"{self._values['backend']}@{self._values['port']}",
                                   values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
-        self._diagnostics.publish(msg)
+        return status
 
 
 def main(argv: list[str] | None = None) -> int:
+    sys.setswitchinterval(SWITCH_INTERVAL)  # see SWITCH_INTERVAL: the stream thread gets the GIL soon after its deadline
     return spin_node(DriverNode, argv)
 
 

@@ -127,6 +127,7 @@ def flying_rig(logs, *, setup=lambda view: None):
     controller at its defaults, logging into ``logs``; yields the test's :class:`Rig` view once the FlyRoll server
     answers and roll_states arrive (``setup(view)`` runs before that, e.g. to subscribe to more)."""
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
 
     processes = [
         NodeProcess([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0", "-p", "i_star:=0.0",
@@ -142,7 +143,13 @@ def flying_rig(logs, *, setup=lambda view: None):
         setup(view)
         assert view.client.wait_for_server(timeout_sec=60.0), [p.output() for p in processes]
         assert view.spin_until(lambda: len(view.states) > 10, timeout=30.0), processes[1].output()
-        view.spin_until(lambda: False, timeout=0.5)  # the controller's topics match the rig's
+        # The controller hears the rig (its /diagnostics count roll_states received): a goal sent before its
+        # subscription matched the sim's publisher would wait 2 s for a first sample and end (a loaded CI run).
+        heard = []
+        view.node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: heard.extend(
+            int(kv.value) for s in m.status if s.name == "rollflap_ros: controller" for kv in s.values
+            if kv.key == "roll_states_received"), 10)
+        assert view.spin_until(lambda: heard and heard[-1] > 0, timeout=30.0), processes[2].output()
         yield view
     finally:
         rclpy.try_shutdown(context=context)

@@ -499,3 +499,84 @@ def test_a_host_crash_leaves_the_wings_to_the_devices_own_watchdog(start_driver,
             assert wait_for(lambda: emu.bus_watchdog(1) == emu.bus_watchdog(2) == -1, 3.0)
             assert emu.torque(1) and emu.torque(2)
             assert dynamixel_angles(emu) == pytest.approx((0.4, 0.3), abs=0.01)  # stopped where they were
+
+
+def test_the_stream_runs_apart_from_the_executor_a_stroke_flies_while_the_executor_is_blocked(ros_context):
+    """Issue 21 item 2: the driver (in this process, its shipped defaults) streams from a thread of its own. After the
+    profile is taken in, the executor is not spun at all (a callback that never returns, a flood of messages): the
+    stroke still goes out to the Dynamixel bus, to its end pose, and its StrokeResult is published meanwhile. With the
+    stream on an executor timer nothing would move until the executor ran again."""
+    import rclpy
+    from lifecycle_msgs.msg import State as LifecycleState
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.lifecycle import TransitionCallbackReturn
+    from rclpy.parameter import Parameter
+
+    from rollflap_ros.driver_node import DriverNode
+    from rollflap_ros.messages import RELIABLE_QOS
+    from rollflap_ros.msg import StrokeResult
+
+    with DynamixelEmulator() as emu:
+        node = DriverNode(context=ros_context, parameter_overrides=[
+            Parameter("port", value=emu.port), Parameter("backend", value="dynamixel"),
+            Parameter("baud", value=BAUD["dynamixel"]),
+            Parameter("calibration_file", value=str(CAL_DIR / "dynamixel.yaml"))])
+        test = rclpy.create_node("stream_thread_test", context=ros_context)
+        executor = SingleThreadedExecutor(context=ros_context)
+        for n in (node, test):
+            executor.add_node(n)
+        results = []
+        test.create_subscription(StrokeResult, "/stroke_result", results.append, RELIABLE_QOS)
+        profiles = test.create_publisher(DownstrokeProfile, "/downstroke_profile", RELIABLE_QOS)
+        try:
+            assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+            assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+            assert node._state_machine.current_state[0] == LifecycleState.PRIMARY_STATE_ACTIVE
+            deadline = time.monotonic() + 10.0
+            while profiles.get_subscription_count() == 0 or not test.count_publishers("/stroke_result"):
+                assert time.monotonic() < deadline, "no match"
+                executor.spin_once(timeout_sec=0.05)
+            # A slow stroke (the Dynamixel calibration's 5 rad/s limit): peak 2 x 0.5 / 0.4 = 2.5 rad/s.
+            profiles.publish(DownstrokeProfile(command_id=77, feasible=True, profile="triangular",
+                                               stroke_duration=0.4, sweep_right=0.5, sweep_left=0.4,
+                                               peak_time_right=0.5, peak_time_left=0.5))
+            taken = node._counts.copy()
+            while node._streamer.phase.value not in ("preposition", "flying"):  # the profile is in the player
+                assert time.monotonic() < deadline + 10.0, ("profile not taken in", taken)
+                executor.spin_once(timeout_sec=0.01)
+            # From here the executor is blocked: this thread only watches the bus, in the emulator.
+            blocked_at, seen = time.monotonic(), len(emu.goal_log)
+            cal = CAL["dynamixel"]
+
+            def at_end_pose(goals) -> bool:
+                return 1 in goals and 2 in goals and abs(cal.right.from_device(goals[1]) - 0.5) < 2e-3 \
+                    and abs(cal.left.from_device(goals[2]) - 0.4) < 2e-3
+
+            while not any(at_end_pose(goals) for _, goals in list(emu.goal_log)[seen:]):
+                assert time.monotonic() - blocked_at < 20.0, ("the stroke did not fly while the executor was "
+                                                               "blocked", dynamixel_angles(emu))
+                time.sleep(0.01)
+            end = time.monotonic() + 10.0
+            while node._counts["strokes_flown"] == 0:  # its result is published by the stream thread too
+                assert time.monotonic() < end, node._counts
+                time.sleep(0.01)
+            blocked_for = time.monotonic() - blocked_at
+            # The executor runs again: the result published meanwhile arrives.
+            end = time.monotonic() + 10.0
+            while not results:
+                assert time.monotonic() < end, "no StrokeResult"
+                executor.spin_once(timeout_sec=0.05)
+            [result] = results
+            assert result.command_id == 77 and result.status == "flown", result
+            budget = node._streamer.gap_budget
+            assert result.timing_ok == (result.max_setpoint_gap <= budget)
+            print(f"\nstroke flown with the executor blocked for {blocked_for:.2f} s: largest setpoint gap "
+                  f"{result.max_setpoint_gap * 1e3:.1f} ms (budget {budget * 1e3:.0f} ms), timing_ok "
+                  f"{result.timing_ok}; stream thread {node._stream.realtime}, {node._stream.skipped} deadlines "
+                  "skipped")
+        finally:
+            node.trigger_deactivate()
+            node.trigger_cleanup()
+            executor.shutdown()
+            test.destroy_node()
+            node.destroy_node()

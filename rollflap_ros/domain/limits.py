@@ -156,6 +156,17 @@ class SetpointLimiter:
         """(right, left) limits."""
         return self._joints
 
+    def outside(self, *, low: tuple[float, float], high: tuple[float, float], speed: tuple[float, float]) -> str:
+        """Why a motion whose (right, left) angles stay in [low, high] [rad] at speeds up to ``speed`` [rad/s] would
+        leave these limits, in words; "" if it stays inside (then no setpoint of it would be clamped or slowed)."""
+        problems = []
+        for name, joint, lo, hi, top in zip(("right", "left"), self._joints, low, high, speed):
+            if lo < joint.low or hi > joint.high:
+                problems.append(f"{name} wing {lo:.4f}..{hi:.4f} rad leaves [{joint.low:.4f}, {joint.high:.4f}] rad")
+            if joint.max_speed is not None and top > joint.max_speed * (1.0 + STEP_TOLERANCE[0]):
+                problems.append(f"{name} wing at {top:.2f} rad/s beyond its {joint.max_speed:g} rad/s limit")
+        return "; ".join(problems)
+
     @property
     def last(self) -> tuple[float, float]:
         """The last limited (right, left) setpoint in rad."""

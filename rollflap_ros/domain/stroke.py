@@ -142,3 +142,36 @@ class ReturnStroke:
         angle, rate = return_motion(profile=self.profile, sweep=self._sweeps.reshape(shape),
                                     duration=self._durations.reshape(shape), t=t)
         return angle[0], angle[1], rate[0], rate[1]
+
+
+# Samples per stroke part for :func:`motion_bounds` (besides both ends and every kink).
+BOUND_SAMPLES = 400
+
+
+@dataclass(frozen=True)
+class MotionBounds:
+    """Where a stroke and its return take each wing: (right, left) lowest and highest angle [rad] and top speed
+    [rad/s], sampled (:func:`motion_bounds`)."""
+
+    low: tuple[float, float]
+    high: tuple[float, float]
+    speed: tuple[float, float]
+
+
+def motion_bounds(*, stroke: Stroke, return_stroke: ReturnStroke | None = None) -> MotionBounds:
+    """Both wings' angle range and top speed over ``stroke`` and its return (and the start pose 0).
+
+    Sampled at :data:`BOUND_SAMPLES` evenly spaced times per part plus its ends and kinks (where a family's speed
+    peaks), so the top speed of both families is found exactly at the peak-speed kink.
+    """
+    low, high, speed = np.zeros(2), np.zeros(2), np.zeros(2)
+    for part in (stroke, return_stroke):
+        if part is None:
+            continue
+        times = np.union1d(np.linspace(0.0, part.duration, BOUND_SAMPLES), np.asarray(part.kinks, dtype=float))
+        q_r, q_l, rate_r, rate_l = part.wings(t=times)
+        angles, rates = np.vstack([q_r, q_l]), np.abs(np.vstack([rate_r, rate_l]))
+        low, high = np.minimum(low, angles.min(axis=1)), np.maximum(high, angles.max(axis=1))
+        speed = np.maximum(speed, rates.max(axis=1))
+    return MotionBounds(low=(float(low[0]), float(low[1])), high=(float(high[0]), float(high[1])),
+                        speed=(float(speed[0]), float(speed[1])))

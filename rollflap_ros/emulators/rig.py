@@ -1,4 +1,4 @@
-"""The rig microcontroller on a pty: servos, roll encoder and the roll physics of the sim (protocol v2).
+"""The rig microcontroller on a pty: servos, roll encoder and the roll physics of the sim (protocol v3, and v2).
 
 The device clock advances in fixed physics steps (default 1 kHz) of :class:`rollflap_ros.sim.rig.RigSimulator`, the
 same code as sim_node, so the encoder reports a physically right roll angle for the wing motion the servos make.
@@ -8,6 +8,12 @@ The wing servos (:class:`StreamServo`) play the setpoint stream as the firmware 
 "Setpoint playout"): :class:`~rollflap_ros.hardware.clock_map.ClockMap` maps each SETPOINT's host sample time to device time, the setpoint is due
 ``servo_delay`` (20 ms) after that, and the wing moves in a straight line from one due setpoint to the next, at most
 ``servo_max_speed`` (100 rad/s). Why this model and not another: docs/measurements.md.
+
+Protocol v3 (docs/rig-protocol.md, "Strokes"): a STROKE is played by the device itself, on its own clock: from its
+start instant, each physics step's wing angles are the stroke's kinematics (:class:`~rollflap_ros.domain.stroke.Stroke`
+and :class:`~rollflap_ros.domain.stroke.ReturnStroke`, the code the sim and the planner fly) at the step's device time,
+and STROKE_EVENTs report its start, its end and its return's end on that clock. Starved of CPU, the emulator catches up
+in device time, so a stroke it accepted is flown exactly as planned however late the host or the emulator ran.
 
 Use: ``rollflap emulate --backend rig`` (or ``python -m rollflap_ros.emulators.rig``) prints the pty's path for the
 driver's ``port``; in a test, ``RigEmulator(port=..., params=..., stroke_duration=...).start()``.
@@ -21,18 +27,58 @@ from collections import deque
 from typing import Sequence
 
 from rollflap_ros.base import checks
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
 from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.clock_map import ClockMap
-from rollflap_ros.hardware.riglink import ErrorCode, FrameReader, MsgType, Role, Status
+from rollflap_ros.hardware.riglink import (ErrorCode, FrameReader, MsgType, Role, Status, StrokeEventKind,
+                                          StrokeRefusal)
 from rollflap_ros.model.kinematics import STROKE_DURATION_RANGE
 from rollflap_ros.model.params import C_STAR_RANGE, I_STAR_RANGE, U_STAR_RANGE, ModelParams
 from rollflap_ros.sim.rig import RigSimulator
 
-__all__ = ["RigEmulator", "StreamServo", "main"]
+__all__ = ["DeviceStroke", "RigEmulator", "StreamServo", "main"]
 
 # Most physics steps run per loop pass; beyond it the device falls behind wall time (counted).
 _MAX_CATCH_UP = 50
+# A v3 stroke starts only from the stroke-start pose: both wings within this of 0 [rad] at its start instant.
+START_TOLERANCE = math.radians(1.0)
+
+
+class DeviceStroke:
+    """A STROKE the device accepted: its kinematics and where in it the device is.
+
+    Parameters
+    ----------
+    frame
+        The STROKE message.
+    """
+
+    def __init__(self, frame: riglink.StrokeFrame) -> None:
+        self.frame = frame
+        self.start = frame.start_us * 1e-6
+        self.down = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                           peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
+        self.back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                                  duration_right=frame.return_right, duration_left=frame.return_left)
+                     if frame.has_return else None)
+        self.end = self.start + self.down.duration + (self.back.duration if self.back is not None else 0.0)
+        self.started = False  # STARTED sent
+        self.finished = False  # FINISHED sent
+
+    def wings(self, t: float) -> tuple[float, float]:
+        """Both wing angles [rad] at device time ``t`` [s]: the stroke-start pose before the start, the down-stroke,
+        its return, and then where it ends (the start pose after a return, the down-stroke's end pose without)."""
+        tau = t - self.start
+        if tau <= self.down.duration or self.back is None:
+            q_r, q_l, _, _ = self.down.wings(t=tau)
+        else:
+            q_r, q_l, _, _ = self.back.wings(t=tau - self.down.duration)
+        return float(q_r), float(q_l)
+
+    def max_speed(self) -> float:
+        """The largest wing speed of the stroke and its return [rad/s] (:func:`~rollflap_ros.domain.stroke.motion_bounds`)."""
+        return max(motion_bounds(stroke=self.down, return_stroke=self.back).speed)
 
 
 class StreamServo:
@@ -130,7 +176,8 @@ class RigEmulator(PtyDevice):
     device_id
         Serial number reported in HELLO.
     version
-        Protocol version this firmware speaks (change it to test a mismatch).
+        Highest protocol version this firmware speaks (change it to test a mismatch): a v3 device also serves a v2
+        host (the setpoint stream only), 2 a v2 firmware, 1 a v1 one (refused by every host here).
     servo_max_speed
         Top speed of the emulated wing servos, rad/s (also how fast the watchdog's safe pose is reached).
     servo_max_interval
@@ -154,6 +201,16 @@ class RigEmulator(PtyDevice):
         session can be logged before it (a driver re-arms a restarted rig within a millisecond or so).
     playout_log
         ``(device arrival time, device due time)`` of every SETPOINT applied, s (how early each came).
+    stroke_log
+        ``(perf_counter time, seq, StrokeFrame, device arrival time [s])`` of every STROKE accepted (kept across
+        power-ups): what the device played itself, besides the setpoints.
+    stroke_events
+        Every STROKE_EVENT sent, oldest first.
+    resumes
+        Index into ``setpoint_log`` -> the wings [rad] when that SETPOINT came, for the first SETPOINT after each
+        stroke the device played itself (ended or cut): where the host's stream takes the wings back from.
+    session_version
+        The protocol version of the current session (0 before a handshake).
     seq_gaps
         Host frames missing according to their seq numbers (since power-up).
     overruns
@@ -181,6 +238,10 @@ class RigEmulator(PtyDevice):
         self.setpoint_log: list[tuple[float, int, riglink.Setpoint]] = []
         self.session_starts: list[int] = []
         self.playout_log: list[tuple[float, float]] = []
+        self.stroke_log: list[tuple[float, int, riglink.StrokeFrame, float]] = []
+        self.stroke_events: list[riglink.StrokeEvent] = []
+        self.resumes: dict[int, tuple[float, float]] = {}
+        self._handed_back = False
         self.seq_gaps = 0
         self.overruns = 0
         self.frame_errors_sent = 0
@@ -204,10 +265,13 @@ class RigEmulator(PtyDevice):
         self._last_seq = None
         self._applied_seq = 0
         self._tx_seq = 0
+        self.session_version = 0
+        self._stroke: DeviceStroke | None = None  # accepted, not ended
 
     # ---- link ------------------------------------------------------------------------------
     def _send(self, message: riglink.Message) -> None:
-        self.send(riglink.encode_frame(message=message, seq=self._tx_seq, version=self.version))
+        version = self.session_version or self.version
+        self.send(riglink.encode_frame(message=message, seq=self._tx_seq, version=version))
         self._tx_seq = (self._tx_seq + 1) & 0xFFFF
 
     def on_bytes(self, data: bytes, now: float) -> None:
@@ -223,23 +287,35 @@ class RigEmulator(PtyDevice):
                 continue
             if isinstance(message, riglink.Hello):
                 self._hello(message, frame.seq)
-            elif frame.version != self.version:
+            elif frame.version != self.session_version and not (self.session_version == 0
+                                                                and frame.version in self._served()):
                 self._send(riglink.ErrorReply(code=ErrorCode.BAD_VERSION, ref_seq=frame.seq))
             elif isinstance(message, riglink.Estop):
                 self.status = (self.status | Status.ESTOPPED) & ~Status.ARMED
+                self._end_stroke(StrokeEventKind.ABORTED, StrokeRefusal.ESTOPPED)
                 self._send(riglink.Ack(acked_type=MsgType.ESTOP, acked_seq=frame.seq))
             elif isinstance(message, riglink.Heartbeat):
                 self._last_feed_step = self.steps
             elif isinstance(message, riglink.Setpoint):
                 self._setpoint(message, frame.seq, now)
+            elif isinstance(message, riglink.StrokeFrame) and self.session_version >= 3:
+                self._stroke_frame(message, frame.seq, now)
+            else:  # a device-to-host type, or a STROKE in a v2 session
+                self._send(riglink.ErrorReply(code=ErrorCode.UNKNOWN_TYPE, ref_seq=frame.seq))
 
     def _hello(self, hello: riglink.Hello, seq: int) -> None:
+        self._end_stroke(StrokeEventKind.ABORTED, StrokeRefusal.NEW_SESSION)
         rate = hello.telemetry_rate_hz or self.default_rate
         self.telemetry_every = max(1, round(1.0 / (self.dt * rate)))
-        self._send(riglink.Hello(version=self.version, role=Role.DEVICE,
+        # The session speaks the lower of the two versions if this firmware serves it (v3 serves v2 hosts too).
+        agreed = min(hello.version, self.version)
+        served = agreed in self._served()
+        self.session_version = agreed if served else 0
+        self._send(riglink.Hello(version=agreed if served else self.version, role=Role.DEVICE,
                                  telemetry_rate_hz=round(1.0 / (self.dt * self.telemetry_every)),
                                  device_id=self.device_id))
-        if hello.version != self.version:
+        if not served:
+            self.status &= ~Status.ARMED
             self._send(riglink.ErrorReply(code=ErrorCode.BAD_VERSION, ref_seq=seq))
             return
         self.status = Status.ARMED
@@ -247,11 +323,25 @@ class RigEmulator(PtyDevice):
         self._last_feed_step = self.steps
         self._send(riglink.Ack(acked_type=MsgType.HELLO, acked_seq=seq))
 
+    @property
+    def playing(self) -> DeviceStroke | None:
+        """The stroke the device is playing itself (started, not ended), or None."""
+        return self._stroke if self._stroke is not None and self._stroke.started else None
+
+    def _served(self) -> tuple[int, ...]:
+        """The protocol versions this firmware serves: its own, and v2 for a v3 firmware."""
+        return (2, 3) if self.version >= 3 else (self.version,)
+
     def _setpoint(self, setpoint: riglink.Setpoint, seq: int, now: float) -> None:
         if self.status & Status.ESTOPPED or not self.status & Status.ARMED:
             code = ErrorCode.ESTOPPED if self.status & Status.ESTOPPED else ErrorCode.NOT_ARMED
             self._send(riglink.ErrorReply(code=code, ref_seq=seq))
             return
+        if self._stroke is not None:  # the host takes the wings back: the stroke ends where the wings are
+            self._end_stroke(StrokeEventKind.ABORTED, StrokeRefusal.HOST_STREAM)
+        if self._handed_back:
+            self._handed_back = False
+            self.resumes[len(self.setpoint_log)] = (self.wings[0], self.wings[1])
         self.setpoint_log.append((now, seq, setpoint))
         self.setpoint = [setpoint.right, setpoint.left]
         if self._t0 is None:
@@ -266,6 +356,56 @@ class RigEmulator(PtyDevice):
         self._applied_seq = seq
         self._last_feed_step = self.steps
         self.status &= ~Status.WATCHDOG
+
+    def _stroke_frame(self, frame: riglink.StrokeFrame, seq: int, now: float) -> None:
+        """A STROKE (v3): accept it and play it from its start instant on the device clock, or refuse it."""
+        self._last_feed_step = self.steps
+        clock = self.steps * self.dt  # the device clock: the physics steps run so far
+        start = frame.start_us * 1e-6
+        if self.status & Status.ESTOPPED:
+            refusal = StrokeRefusal.ESTOPPED
+        elif not self.status & Status.ARMED:
+            refusal = StrokeRefusal.NOT_ARMED
+        elif self._stroke is not None:
+            refusal = StrokeRefusal.BUSY
+        elif start < clock + self.dt:
+            refusal = StrokeRefusal.LATE
+        elif start > clock + riglink.MAX_STROKE_LEAD:
+            refusal = StrokeRefusal.TOO_EARLY
+        else:
+            try:
+                stroke = DeviceStroke(frame)
+            except ValueError:
+                refusal = StrokeRefusal.BAD_STROKE
+            else:
+                refusal = StrokeRefusal.LIMITS if stroke.max_speed() > self.servo_max_speed else StrokeRefusal.NONE
+        if refusal is not StrokeRefusal.NONE:
+            self._event(frame.stroke_id, StrokeEventKind.REFUSED, refusal, clock)
+            return
+        self.stroke_log.append((now, seq, frame, clock))
+        self._stroke = stroke
+
+    def _event(self, stroke_id: int, kind: StrokeEventKind, code: StrokeRefusal, t: float) -> None:
+        event = riglink.StrokeEvent(stroke_id=stroke_id, kind=kind, code=code, device_time_us=round(t * 1e6))
+        self.stroke_events.append(event)
+        self._send(event)
+
+    def _end_stroke(self, kind: StrokeEventKind, code: StrokeRefusal) -> None:
+        """End the accepted stroke, if any, reporting ``kind`` (ABORTED, or REFUSED before it started)."""
+        stroke, self._stroke = self._stroke, None
+        if stroke is None:
+            return
+        if not stroke.started:
+            kind = StrokeEventKind.REFUSED
+        self._event(stroke.frame.stroke_id, kind, code, self.steps * self.dt)
+        self._hold_here(self.steps * self.dt)
+
+    def _hold_here(self, t: float) -> None:
+        """The servos' playout starts afresh from where the wings are (after a stroke the device played)."""
+        self._handed_back = True
+        self._pending.clear()
+        for servo, angle in zip(self.servos, self.wings):
+            servo.reset(angle, t)
 
     def recentre(self) -> None:
         """What the rig's operator does between trials: the body at rest at roll 0 (the wings are not touched)."""
@@ -293,8 +433,11 @@ class RigEmulator(PtyDevice):
     def _step(self) -> None:
         t_start, t_end = self.steps * self.dt, (self.steps + 1) * self.dt
         armed = bool(self.status & Status.ARMED)
+        if self._stroke is not None:
+            self._last_feed_step = self.steps  # a stroke accepted is the host's order: the watchdog counts from its end
         if armed and not self.status & Status.WATCHDOG and \
                 (self.steps - self._last_feed_step) * self.dt > self.watchdog_timeout:
+            self._end_stroke(StrokeEventKind.ABORTED, StrokeRefusal.WATCHDOG)
             self.status |= Status.WATCHDOG
             self.setpoint = [0.0, 0.0]
             self._pending.clear()
@@ -305,6 +448,8 @@ class RigEmulator(PtyDevice):
             for servo, angle in zip(self.servos, self.wings):
                 servo.reset(angle, t_end)
             rates = [0.0, 0.0]
+        elif self._stroke is not None and t_end > self._stroke.start:
+            rates = self._play_stroke(t_start, t_end)
         else:
             while self._pending and self._pending[0][0] <= t_end:
                 arrival, due, setpoint = self._pending.pop(0)
@@ -323,6 +468,32 @@ class RigEmulator(PtyDevice):
                 timestamp_us=round(self.steps * self.dt * 1e6), roll=float(state.roll),
                 roll_rate=float(state.roll_rate), right=self.wings[0], left=self.wings[1],
                 status=self.status, setpoint_seq=self._applied_seq))
+
+    def _play_stroke(self, t_start: float, t_end: float) -> list[float]:
+        """One physics step of the accepted stroke: the wings at its kinematics at ``t_end``, in a straight line from
+        where they were; its events as the step passes their instants. Returns the step's wing rates [rad/s]."""
+        stroke = self._stroke
+        if not stroke.started:
+            if max(abs(q) for q in self.wings) > START_TOLERANCE:
+                self._end_stroke(StrokeEventKind.REFUSED, StrokeRefusal.NOT_AT_START)
+                return [0.0, 0.0]
+            stroke.started = True
+            self._event(stroke.frame.stroke_id, StrokeEventKind.STARTED, StrokeRefusal.NONE, stroke.start)
+        angles = list(stroke.wings(min(t_end, stroke.end)))
+        rates = [(new - old) / self.dt for new, old in zip(angles, self.wings)]
+        self.wings = angles
+        self.setpoint = list(angles)
+        down_end = stroke.start + stroke.down.duration
+        if not stroke.finished and t_end >= down_end:
+            stroke.finished = True
+            self._event(stroke.frame.stroke_id, StrokeEventKind.FINISHED, StrokeRefusal.NONE, down_end)
+        if t_end >= stroke.end:
+            if stroke.back is not None:
+                self._event(stroke.frame.stroke_id, StrokeEventKind.RETURNED, StrokeRefusal.NONE, stroke.end)
+            self._stroke = None
+            self._last_feed_step = self.steps
+            self._hold_here(t_end)
+        return rates
 
     def _physics(self, rates: list[float]) -> None:
         self.sim.step(dt=self.dt, wing_right=self.wings[0], wing_left=self.wings[1],

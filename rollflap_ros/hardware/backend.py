@@ -301,6 +301,20 @@ class ServoBackend(abc.ABC):
             target = tuple(q + min(max(goal - q, -step), step) for q, goal in zip(self.limiter.last, target))
         return self.send_setpoints(right=target[0], left=target[1], dt=dt, sample_time=sample_time)
 
+    @property
+    def plays_strokes(self) -> bool:
+        """Whether the device plays whole strokes on its own clock (the rig link v3); False: strokes are streamed."""
+        return False
+
+    def send_stroke(self, *, stroke: object, return_stroke: object | None, start: float) -> int | None:
+        """Hand a whole stroke to a device that plays strokes (see :attr:`plays_strokes`); returns its id, or None
+        if not sent (always None here: this device is streamed)."""
+        return None
+
+    def take_stroke_events(self) -> tuple:
+        """The device's reports of the strokes it plays, since the last call (none here)."""
+        return ()
+
     def at_safe_pose(self) -> bool:
         """Whether the last limited setpoint is the safe pose."""
         return self.limiter.last == tuple(self.calibration.safe_pose)

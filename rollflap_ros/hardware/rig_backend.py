@@ -7,6 +7,13 @@ sampled at (``send_setpoints(sample_time=...)``), which the device uses to play 
 host's time base, so the link's delay jitter does not move the wings in time (docs/rig-protocol.md,
 "Setpoint playout").
 
+Protocol v3 (the handshake agrees on the lower of the two versions; a v2 device keeps the stream): the host may
+hand a whole stroke to the device (:meth:`RigBackend.send_stroke`), which plays it on its own clock from an instant
+given on that clock and reports its start and ends (:meth:`RigBackend.take_stroke_events`); the host sends nothing
+but HEARTBEAT while it plays. Only where the device's joint frame is the package's (neutral 0, 1e6 units per rad,
+direction +1 for both wings, as ``launch_scripts/calibration/rig.yaml``): elsewhere :attr:`RigBackend.plays_strokes`
+is False and strokes are streamed.
+
 A device that restarted in place (its controller reset, the port staying up) comes back unarmed and answers
 SETPOINT with ERROR NOT_ARMED: the next :meth:`RigBackend.poll` then handshakes again (a new device session, the
 limiter restarted from the measured wings), as after a reconnect. The rig's own watchdog (no SETPOINT or HEARTBEAT
@@ -15,6 +22,7 @@ for its timeout: wings to the stroke-start pose) is the firmware's; the host can
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 from rollflap_ros.base import checks
@@ -24,7 +32,36 @@ from rollflap_ros.hardware.clock_map import ClockMap
 from rollflap_ros.hardware.riglink import FrameReader, MsgType, Role
 from rollflap_ros.hardware.serial_link import LinkState, SerialLink
 
-__all__ = ["RigBackend"]
+__all__ = ["DeviceStrokeEvent", "RigBackend"]
+
+
+@dataclass(frozen=True)
+class DeviceStrokeEvent:
+    """A STROKE_EVENT of the device, with its instant on the device's clock and mapped onto the host's.
+
+    Attributes
+    ----------
+    stroke_id
+        The id :meth:`RigBackend.send_stroke` returned.
+    kind
+        :class:`~rollflap_ros.hardware.riglink.StrokeEventKind`.
+    code
+        :class:`~rollflap_ros.hardware.riglink.StrokeRefusal` (NONE unless refused or aborted).
+    device_time
+        The event's instant on the device clock, s.
+    host_time
+        The same instant on the host's monotonic clock, s (the telemetry's clock map), as
+        :attr:`~rollflap_ros.hardware.backend.Telemetry.sampled` times a frame.
+    session
+        The backend session the event came in.
+    """
+
+    stroke_id: int
+    kind: riglink.StrokeEventKind
+    code: riglink.StrokeRefusal
+    device_time: float
+    host_time: float
+    session: int
 
 
 class RigBackend(ServoBackend):
@@ -47,6 +84,8 @@ class RigBackend(ServoBackend):
         CRC-valid frames that would not decode (unknown type, wrong length or version).
     restarts_detected
         Handshakes made because the device answered NOT_ARMED (it restarted in place).
+    session_version
+        The protocol version agreed in the last handshake (2 or 3; 0 before one).
     """
 
     name = "rig"
@@ -68,30 +107,83 @@ class RigBackend(ServoBackend):
         self._unarmed = False
         self._hello_seq = 0
         self._device_clock = ClockMap()  # TELEMETRY stamps -> host time
+        self.session_version = 0
+        self._stroke_seq = 0
+        self._stroke_events: list[DeviceStrokeEvent] = []
 
     @property
     def seq(self) -> int:
         """Sequence number the next frame will carry (mod 2**16)."""
         return self._seq
 
+    @property
+    def plays_strokes(self) -> bool:
+        """Whether the device plays whole strokes itself (a v3 session, and the package's joint frame on the
+        device: see the module docstring)."""
+        return self.session_version >= 3 and all(
+            joint.neutral == 0 and joint.scale == 1e6 and joint.direction == 1 for joint in self.calibration.joints)
+
+    def send_stroke(self, *, stroke: Any, return_stroke: Any | None, start: float) -> int | None:
+        """Hand one stroke (and its planned return) to the device, to start at host time ``start`` [s].
+
+        Parameters
+        ----------
+        stroke
+            The down-stroke (:class:`~rollflap_ros.domain.stroke.Stroke`).
+        return_stroke
+            Its return (:class:`~rollflap_ros.domain.stroke.ReturnStroke`), or None: the wings then hold the
+            down-stroke's end pose.
+        start
+            The stroke's first instant on the host's monotonic clock, s; sent on the device's clock (the telemetry's
+            clock map).
+
+        Returns
+        -------
+        int or None
+            The stroke's id, which the device's events carry; None if it was not sent (the device does not play
+            strokes, the link is down or the e-stop is latched).
+        """
+        if not self.plays_strokes or self.estopped:
+            return None
+        stroke_id = self._stroke_seq
+        device_start = start - self._device_clock.offset
+        frame = riglink.StrokeFrame(
+            stroke_id=stroke_id, start_us=max(0, round(device_start * 1e6)), profile=stroke.profile,
+            duration=stroke.duration, sweep_right=stroke.sweep_right, sweep_left=stroke.sweep_left,
+            peak_right=stroke.peak_right, peak_left=stroke.peak_left,
+            return_right=return_stroke.duration_right if return_stroke is not None else 0.0,
+            return_left=return_stroke.duration_left if return_stroke is not None else 0.0)
+        if not self._send(self._frame(frame)):
+            return None
+        self._stroke_seq = (self._stroke_seq + 1) & 0xFFFF
+        return stroke_id
+
+    def take_stroke_events(self) -> tuple[DeviceStrokeEvent, ...]:
+        """The device's stroke events received since the last call, oldest first."""
+        events, self._stroke_events = tuple(self._stroke_events), []
+        return events
+
     def _frame(self, message: riglink.Message) -> bytes:
-        frame = riglink.encode_frame(message=message, seq=self._seq)
+        frame = riglink.encode_frame(message=message, seq=self._seq, version=self.session_version or
+                                     riglink.PROTOCOL_VERSION)
         self._seq = (self._seq + 1) & 0xFFFF
         return frame
 
     def _handshake(self, link: SerialLink) -> tuple[float, float]:
         self.device_hello = None
+        self.session_version = 0  # this HELLO offers the host's own version
         self._device_clock.reset()  # a new session: the device's clock may have restarted
         self._unarmed = False
         self._hello_seq = self._seq
         self._send(self._frame(riglink.Hello(role=Role.HOST, telemetry_rate_hz=self._rate)))
         self._wait_for(link, lambda: self.device_hello is not None, "HELLO")
         hello = self.device_hello
-        if hello.version != riglink.PROTOCOL_VERSION:
+        if hello.version not in riglink.SUPPORTED_VERSIONS or hello.version > riglink.PROTOCOL_VERSION:
             # No fallback to v1: a v1 firmware would time setpoints by their arrival, and the flown roll would be off
             # by the link's jitter without anything saying so.
             raise DeviceError(f"rig: device speaks protocol v{hello.version}, this host speaks "
-                              f"v{riglink.PROTOCOL_VERSION} (SETPOINT host timestamps); update the rig firmware")
+                              f"v{riglink.SUPPORTED_VERSIONS[0]}..v{riglink.PROTOCOL_VERSION} (SETPOINT host "
+                              "timestamps); update the rig firmware")
         if hello.role != Role.DEVICE:
             raise DeviceError(f"rig: the device's HELLO claims role {hello.role.name}, expected DEVICE")
         self._wait_for(link, lambda: self._telemetry is not None, "TELEMETRY")
@@ -135,7 +227,7 @@ class RigBackend(ServoBackend):
             except ValueError:
                 self.protocol_errors += 1
                 continue
-            if frame.version != riglink.PROTOCOL_VERSION and frame.type != MsgType.HELLO:
+            if frame.version != (self.session_version or riglink.PROTOCOL_VERSION) and frame.type != MsgType.HELLO:
                 self.protocol_errors += 1
                 continue
             self.frames_received += 1
@@ -152,8 +244,18 @@ class RigBackend(ServoBackend):
                     measured=True, device_time=message.timestamp_us * 1e-6, roll=message.roll,
                     roll_rate=message.roll_rate, status=int(message.status),
                     sample_time=device_time + self._device_clock.offset))
+            elif isinstance(message, riglink.StrokeEvent):
+                device_time = message.device_time_us * 1e-6
+                self._stroke_events.append(DeviceStrokeEvent(
+                    stroke_id=message.stroke_id, kind=message.kind, code=message.code, device_time=device_time,
+                    host_time=device_time + self._device_clock.offset, session=self.session))
             elif isinstance(message, riglink.Hello):
-                self.device_hello = message
+                # Only the answer a handshake waits for sets the session's version: a HELLO out of turn (line noise
+                # with a valid CRC, a confused device) must not switch a running session's frames to another version.
+                if self.device_hello is None and riglink.SUPPORTED_VERSIONS[0] <= message.version <= \
+                        riglink.PROTOCOL_VERSION:
+                    self.session_version = message.version  # the frames that follow speak it
+                self.device_hello = message if self.device_hello is None else self.device_hello
             elif isinstance(message, riglink.ErrorReply):
                 self.device_errors += 1
                 self.last_error = message

@@ -10,8 +10,10 @@ zeros cannot slip past the zero initial value. Angles travel as int32 micro-radi
 int32 micro-radians per second, the device clock as uint64 microseconds, the host's sample time of a
 SETPOINT as uint32 microseconds of the host's monotonic clock (wrapping every 2**32 us, 71.6 min).
 
-This is protocol version 2 (:data:`PROTOCOL_VERSION`). The HELLO layout is the same in every version, so each end
-can read the other's version and refuse a mismatch (docs/rig-protocol.md, "Versions").
+This is protocol version 3 (:data:`PROTOCOL_VERSION`): a v3 device plays whole strokes (STROKE, answered by
+STROKE_EVENT reports on the device's clock); a v2 session (:data:`SUPPORTED_VERSIONS`) keeps the setpoint stream. The
+HELLO layout is the same in every version, so each end can read the other's version; the session speaks the lower
+of the two when both support it (docs/rig-protocol.md, "Versions").
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from typing import ClassVar, Union
 
 from rollflap_ros.base import checks
 from rollflap_ros.hardware.crc import crc16
+from rollflap_ros.model.kinematics import PROFILES
 
 __all__ = [
     "MAX_PAYLOAD",
@@ -40,8 +43,13 @@ __all__ = [
     "Message",
     "MsgType",
     "Role",
+    "SUPPORTED_VERSIONS",
     "Setpoint",
     "Status",
+    "StrokeEventKind",
+    "StrokeRefusal",
+    "StrokeEvent",
+    "StrokeFrame",
     "Telemetry",
     "decode_message",
     "host_time_us",
@@ -50,11 +58,18 @@ __all__ = [
 ]
 
 SYNC = b"\xa5\x5a"
-PROTOCOL_VERSION = 2  # v2: SETPOINT carries the host sample time (v1: none); HELLO is version-independent
+PROTOCOL_VERSION = 3  # v3: STROKE / STROKE_EVENT (v2: SETPOINT carries the host sample time; v1: none)
+# The versions a session may speak: v2 keeps the setpoint stream; v1 (setpoints timed by arrival) is refused.
+SUPPORTED_VERSIONS = (2, 3)
 # Protocol v2's playout delay [s]: a SETPOINT is due this long after its host sample time on the device's clock
 # (docs/rig-protocol.md, "Setpoint playout"), so the rig's state at a setpoint's instant is stamped this much later.
 PLAYOUT_DELAY = 0.020
 MAX_PAYLOAD = 64
+# The farthest ahead of its own clock a v3 device schedules a stroke [s]; a start beyond is refused (TOO_EARLY), so a
+# wrong clock estimate cannot leave a stroke pending for minutes.
+MAX_STROKE_LEAD = 1.0
+# Kinematics families on the wire (STROKE profile byte): their index in model.kinematics.PROFILES.
+PROFILE_CODES = {name: code for code, name in enumerate(PROFILES)}
 _HEAD = struct.Struct("<2sBBHB")
 _CRC = struct.Struct("<H")
 OVERHEAD = _HEAD.size + _CRC.size
@@ -69,6 +84,8 @@ class MsgType(enum.IntEnum):
     ESTOP = 0x05
     ACK = 0x06
     ERROR = 0x07
+    STROKE = 0x08
+    STROKE_EVENT = 0x09
 
 
 class Role(enum.IntEnum):
@@ -93,6 +110,33 @@ class ErrorCode(enum.IntEnum):
     BAD_LENGTH = 3
     NOT_ARMED = 4
     ESTOPPED = 5
+
+
+class StrokeEventKind(enum.IntEnum):
+    """What a STROKE_EVENT reports of a stroke (v3)."""
+
+    STARTED = 1    # its first servo step, at the requested start instant
+    FINISHED = 2   # the down-stroke's end
+    RETURNED = 3   # the return stroke's end (only for a stroke with a return)
+    REFUSED = 4    # not started: see the event's code (StrokeRefusal)
+    ABORTED = 5    # cut short: see the event's code (StrokeRefusal)
+
+
+class StrokeRefusal(enum.IntEnum):
+    """Why a stroke was refused or aborted (the STROKE_EVENT code; 0 for the other kinds)."""
+
+    NONE = 0
+    LATE = 1          # the STROKE arrived after its start instant (or less than one servo period before it)
+    BUSY = 2          # another stroke is scheduled or playing
+    BAD_STROKE = 3    # a field out of the firmware's range (family, sweep, peak, duration)
+    LIMITS = 4        # the stroke would leave the firmware's angle or speed limits
+    ESTOPPED = 5      # e-stop latched (refused) or the e-stop cut it (aborted)
+    NOT_ARMED = 6     # before the handshake
+    WATCHDOG = 7      # the watchdog took the wings to the safe pose
+    NEW_SESSION = 8   # a HELLO started a new session
+    TOO_EARLY = 9     # its start is more than MAX_STROKE_LEAD ahead of the device's clock
+    NOT_AT_START = 10  # the wings were not at the stroke-start pose at its start instant
+    HOST_STREAM = 11  # a SETPOINT came: the host took the wings back (it cut the stroke)
 
 
 def _urad(value: float, what: str) -> int:
@@ -284,8 +328,115 @@ class ErrorReply:
         return cls(*cls._FMT.unpack(payload))
 
 
-Message = Union[Hello, Setpoint, Telemetry, Heartbeat, Estop, Ack, ErrorReply]
-_BY_TYPE = {cls.TYPE: cls for cls in (Hello, Setpoint, Telemetry, Heartbeat, Estop, Ack, ErrorReply)}
+def _us(value: float, what: str) -> int:
+    if not (math.isfinite(value) and 0.0 <= value):
+        checks.fail(f"rig link: {what}", "finite and >= 0", value)
+    units = int(round(value * _MICRO))
+    if units >= 2**32:
+        raise ValueError(f"rig link: {what} = {value!r} does not fit uint32 microseconds")
+    return units
+
+
+@dataclass(frozen=True)
+class StrokeFrame:
+    """One whole stroke for a v3 device to play on its own clock: the down-stroke and, if planned, its return.
+
+    Attributes
+    ----------
+    stroke_id
+        The host's number for this stroke (u16); the device's STROKE_EVENTs carry it.
+    start_us
+        Device clock [us] of the stroke's first instant (its t = 0), at least one servo period after the frame
+        arrives and at most :data:`MAX_STROKE_LEAD` ahead of the device's clock.
+    profile
+        Kinematics family: "triangular" or "smooth" (:data:`PROFILE_CODES`).
+    duration
+        Down-stroke duration t_f [s].
+    sweep_right, sweep_left
+        Sweeps [rad], down-stroke positive, from the stroke-start pose (sent as int32 micro-radians).
+    peak_right, peak_left
+        Peak-speed times as fractions of the down-stroke, [0, 1] (sent as uint32 millionths).
+    return_right, return_left
+        Each wing's return duration [s]; 0 for no return (both 0: the wings hold the down-stroke's end pose).
+    """
+
+    stroke_id: int
+    start_us: int
+    profile: str
+    duration: float
+    sweep_right: float
+    sweep_left: float
+    peak_right: float
+    peak_left: float
+    return_right: float = 0.0
+    return_left: float = 0.0
+    TYPE: ClassVar[MsgType] = MsgType.STROKE
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HQBIiiIIII")
+
+    @property
+    def has_return(self) -> bool:
+        return self.return_right > 0.0 or self.return_left > 0.0
+
+    def pack(self) -> bytes:
+        if self.profile not in PROFILE_CODES:
+            checks.fail("rig link: stroke profile", f"one of {sorted(PROFILE_CODES)}", self.profile)
+        if not 0 <= self.start_us < 2**64:
+            raise ValueError(f"rig link: stroke start_us = {self.start_us!r} does not fit uint64")
+        peaks = []
+        for what, value in (("peak_right", self.peak_right), ("peak_left", self.peak_left)):
+            checks.fraction(f"rig link: {what}", value)
+            peaks.append(int(round(value * _MICRO)))
+        return self._FMT.pack(self.stroke_id & 0xFFFF, self.start_us, PROFILE_CODES[self.profile],
+                              _us(self.duration, "stroke duration"), _urad(self.sweep_right, "sweep_right"),
+                              _urad(self.sweep_left, "sweep_left"), *peaks,
+                              _us(self.return_right, "return_right"), _us(self.return_left, "return_left"))
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> "StrokeFrame":
+        sid, start, code, dur, s_r, s_l, p_r, p_l, r_r, r_l = cls._FMT.unpack(payload)
+        names = {v: k for k, v in PROFILE_CODES.items()}
+        if code not in names:
+            raise ValueError(f"unknown profile code {code}")
+        return cls(sid, start, names[code], dur / _MICRO, s_r / _MICRO, s_l / _MICRO, p_r / _MICRO, p_l / _MICRO,
+                   r_r / _MICRO, r_l / _MICRO)
+
+
+@dataclass(frozen=True)
+class StrokeEvent:
+    """What a v3 device did with a stroke, and when on its own clock.
+
+    Attributes
+    ----------
+    stroke_id
+        The STROKE's ``stroke_id``.
+    kind
+        :class:`StrokeEventKind`.
+    code
+        :class:`StrokeRefusal` for REFUSED and ABORTED, else NONE.
+    device_time_us
+        Device clock [us] of the event: the stroke's actual start, the down-stroke's or the return's end, the cut, or
+        the refusal.
+    """
+
+    stroke_id: int
+    kind: StrokeEventKind
+    code: StrokeRefusal
+    device_time_us: int
+    TYPE: ClassVar[MsgType] = MsgType.STROKE_EVENT
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<HBBQ")
+
+    def pack(self) -> bytes:
+        return self._FMT.pack(self.stroke_id & 0xFFFF, int(self.kind), int(self.code), self.device_time_us)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> "StrokeEvent":
+        sid, kind, code, t_us = cls._FMT.unpack(payload)
+        return cls(sid, StrokeEventKind(kind), StrokeRefusal(code), t_us)
+
+
+Message = Union[Hello, Setpoint, Telemetry, Heartbeat, Estop, Ack, ErrorReply, StrokeFrame, StrokeEvent]
+_BY_TYPE = {cls.TYPE: cls for cls in (Hello, Setpoint, Telemetry, Heartbeat, Estop, Ack, ErrorReply, StrokeFrame,
+                                      StrokeEvent)}
 
 
 def frame_size(message_type: MsgType) -> int:

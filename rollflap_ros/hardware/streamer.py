@@ -44,6 +44,19 @@ them, whatever the device's playout delay (which absorbs late *arrival*, not mis
 A gap beyond the budget means the servos were sent a bent stroke; the outcome says so, whatever its status. The stream's
 own rate and the strokes released not ``timing_ok`` are in :meth:`SetpointStreamer.take_stats`.
 
+Strokes the device plays (a rig on protocol v3, :attr:`~rollflap_ros.hardware.backend.ServoBackend.plays_strokes`):
+when the player starts a stroke whose motion (and return) stays inside the limiter's angle and speed limits, the
+streamer hands it to the device to start ``stroke_lead`` later on the device's clock, sends nothing but keep-alives
+until the device reports its end, and then holds where the plan leaves the wings (the limiter restarted there). Its
+rolls are read at the instants the device reports, on the device's clock (each telemetry frame's own stamp), its
+tracking error is each frame's measured wings against the planned ones at the frame's instant in the stroke, its
+``max_setpoint_gap`` is 0 and ``timing_ok`` says the device reported its start and ends at their planned offsets
+(within :data:`DEVICE_TIMING_TOLERANCE`). A stroke the device refuses (it came after its start instant, ...) is
+REFUSED with the device's reason; one it cuts (its watchdog, ...) INTERRUPTED; a cut from here (e-stop, deactivate)
+reaches the device as its ESTOP or as the next setpoint, which takes the wings back from where they are (the
+limiter restarted from the measured wings). A stroke beyond the limits is streamed as on every backend, so the
+limiter clamps or slows its setpoints and counts them.
+
 Counting (:class:`~rollflap_ros.domain.limits.SetpointLimiter`, per pair): a streamed pair counts once, when it
 arrives (:meth:`stream`: rejected or clamped, as the sim's check counts it), and at most once as rate-limited, at
 the first of its re-sends that the speed limit shortens; a held pair re-sent at every tick does not count again. A
@@ -64,7 +77,9 @@ from rollflap_ros.base import checks
 from rollflap_ros.domain.limits import LimitedSetpoint
 from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, StrokeOutcome, StrokeTicket
 from rollflap_ros.domain.periods import PeriodStats
+from rollflap_ros.domain.stroke import motion_bounds
 from rollflap_ros.hardware.backend import ServoBackend, Telemetry
+from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.serial_link import LinkState
 from rollflap_ros.hardware.stroke_player import Phase, StrokeEvent, StrokePlayer
 
@@ -81,6 +96,26 @@ _HISTORY_MARGIN = 1.0
 _HISTORY_FRAMES = 50_000
 # Setpoints kept for the tracking error: 1 s at a 500 Hz stream, far more than any playout delay.
 _SENT_KEPT = 512
+# A stroke the device plays (rig link v3) is on time if the device reports each of its instants within this of its
+# plan [s]: one physics step of the emulated rig, one servo period of a firmware at 1 kHz.
+DEVICE_TIMING_TOLERANCE = 1e-3
+# How long after its planned end [s] a stroke the device plays may go without its end reported before it is taken
+# as cut (a lost STROKE_EVENT, a device that hung).
+DEVICE_REPORT_TIMEOUT = 1.0
+# What the device's refusal and abort codes mean, for the results' reasons.
+_DEVICE_WHY = {
+    riglink.StrokeRefusal.LATE: "it reached the device after its start instant",
+    riglink.StrokeRefusal.BUSY: "the device was playing another stroke",
+    riglink.StrokeRefusal.BAD_STROKE: "a field is out of the firmware's range",
+    riglink.StrokeRefusal.LIMITS: "it would leave the firmware's own angle or speed limits",
+    riglink.StrokeRefusal.ESTOPPED: "e-stop latched on the device",
+    riglink.StrokeRefusal.NOT_ARMED: "the device was not armed (no handshake)",
+    riglink.StrokeRefusal.WATCHDOG: "the device's watchdog took the wings to the safe pose",
+    riglink.StrokeRefusal.NEW_SESSION: "a new handshake started a new device session",
+    riglink.StrokeRefusal.TOO_EARLY: "its start was more than the device's 1 s ahead of its clock",
+    riglink.StrokeRefusal.NOT_AT_START: "the wings were not at the stroke-start pose at its start",
+    riglink.StrokeRefusal.HOST_STREAM: "the host took the wings back",
+}
 
 
 @dataclass(frozen=True)
@@ -174,6 +209,17 @@ class _Book:
     due: float = math.inf
     end_counts: tuple[int, int, int] | None = None
     closed: bool = field(default=False)
+    # Played by the device (rig link v3): its stroke id, and its instants on the device clock [s] as reported (NaN
+    # until then); ``deadline`` [s, host clock] by which its end must be reported.
+    device_id: int | None = None
+    device_start: float = math.nan
+    device_end: float = math.nan
+    device_return_end: float = math.nan
+    deadline: float = math.inf
+
+    def device_instants(self) -> tuple[float, float, float]:
+        """(start, down-stroke end, return end) on the device clock [s]: the reported ones, NaN where not reported."""
+        return self.device_start, self.device_end, self.device_return_end
 
 
 class SetpointStreamer:
@@ -199,6 +245,10 @@ class SetpointStreamer:
     gap_budget
         Largest gap between two setpoints of a stroke that still plays it on time, s (> 0); None for
         three stream periods (``3 * period``).
+    stroke_lead
+        How far ahead of its start a stroke is handed to a device that plays whole strokes (rig link v3), s (> 0):
+        the host's and the link's worst delay between the decision and the device reading the frame. A stroke that
+        reaches the device later is refused by it (REFUSED, with the reason), never started late.
 
     Attributes
     ----------
@@ -211,8 +261,10 @@ class SetpointStreamer:
 
     def __init__(self, *, backend: ServoBackend, player: StrokePlayer, period: float, result_delay: float,
                  park_speed: float | None = None, clock: Callable[[], float] = time.monotonic,
-                 gap_budget: float | None = None) -> None:
+                 gap_budget: float | None = None, stroke_lead: float = 0.05) -> None:
         checks.positive("SetpointStreamer: period", period, unit="s")
+        checks.within("SetpointStreamer: stroke_lead", stroke_lead, 1e-3, riglink.MAX_STROKE_LEAD / 2, unit="s")
+        self.stroke_lead = stroke_lead
         if gap_budget is not None:
             checks.positive("SetpointStreamer: gap_budget", gap_budget, unit="s")
         checks.non_negative("SetpointStreamer: result_delay", result_delay, unit="s")
@@ -406,10 +458,12 @@ class SetpointStreamer:
         frames = backend.take_telemetry()
         self._remember(frames, now=now)
         self._track_error(frames)
-        self._check_continuity()
+        device_events = self._device_events(now=now)
+        self._check_continuity(now=now)
         sent, events = None, ()
         if self.can_move and (self._active or self._parking):
             sent, events = self._stream(now=now, dt=max(dt, _MIN_DT))
+        events = device_events + tuple(events)
         results = tuple(self._cut) + self._release_due(now=now)
         self._cut = []
         return TickReport(sent=sent, events=events, results=results, telemetry=backend.read_telemetry(),
@@ -424,8 +478,10 @@ class SetpointStreamer:
         while self._history and self._history[0].sampled < keep_from:
             self._history.popleft()
 
-    def _stream(self, *, now: float, dt: float) -> tuple[LimitedSetpoint, tuple[StrokeEvent, ...]]:
+    def _stream(self, *, now: float, dt: float) -> tuple[LimitedSetpoint | None, tuple[StrokeEvent, ...]]:
         backend = self.backend
+        if self._active and self._player.phase is Phase.DEVICE:
+            return None, ()  # the device plays the stroke: nothing to send until it reports its end
         if self._active:
             setpoint, events = self._player.setpoint(now=now, position=backend.limiter.last)
         else:
@@ -435,6 +491,8 @@ class SetpointStreamer:
         for event in events:
             if event.kind == "started":
                 self._start(event.ticket, now=event.stamp)
+                if self._hand_over(event.ticket, now=now):
+                    return None, tuple(events)
         if setpoint is not None and self._player.phase is Phase.STREAMING:
             sent = self._send_streamed(setpoint, dt=dt, now=now)
         elif setpoint is not None:
@@ -463,6 +521,83 @@ class SetpointStreamer:
             self._parking = False
         return sent, tuple(events)
 
+    def _hand_over(self, ticket: StrokeTicket, *, now: float) -> bool:
+        """Hand the stroke that starts now to a device that plays whole strokes, to start ``stroke_lead`` from now;
+        False (it is streamed) if the device does not play strokes, the motion would leave the limits (the limiter
+        then clamps or slows its setpoints and they are counted, as on every backend) or the frame did not go out."""
+        backend = self.backend
+        if not backend.plays_strokes:
+            return False
+        bounds = motion_bounds(stroke=ticket.stroke, return_stroke=ticket.return_stroke)
+        if backend.limiter.outside(low=bounds.low, high=bounds.high, speed=bounds.speed):
+            return False
+        start = now + self.stroke_lead
+        stroke_id = backend.send_stroke(stroke=ticket.stroke, return_stroke=ticket.return_stroke, start=start)
+        if stroke_id is None:
+            return False
+        book = self._flying
+        book.device_id, book.started = stroke_id, start
+        total = ticket.stroke.duration + (ticket.return_stroke.duration if ticket.return_stroke is not None else 0.0)
+        book.deadline = start + total + self._result_delay + DEVICE_REPORT_TIMEOUT
+        self._player.hand_over()
+        return True
+
+    def _device_events(self, *, now: float) -> tuple[StrokeEvent, ...]:
+        """Book what the device reported of the stroke it plays; the player's events they stand for."""
+        out: list[StrokeEvent] = []
+        for event in self.backend.take_stroke_events():
+            book = self._flying
+            if book is None or book.device_id != event.stroke_id or event.session != book.session:
+                continue  # of a stroke already cut (an e-stop, a new session): its outcome is out
+            kind, ticket = event.kind, book.ticket
+            if kind is riglink.StrokeEventKind.STARTED:
+                book.device_start, book.started = event.device_time, event.host_time
+            elif kind is riglink.StrokeEventKind.FINISHED:
+                book.device_end = event.device_time
+                out.append(StrokeEvent("finished", ticket, event.host_time))
+                if ticket.return_stroke is None:
+                    self._device_done(book, now=now)
+                else:
+                    book.returning = True
+            elif kind is riglink.StrokeEventKind.RETURNED:
+                book.device_return_end = event.device_time
+                out.append(StrokeEvent("returned", ticket, event.host_time))
+                self._device_done(book, now=now)
+            else:
+                why = _DEVICE_WHY.get(event.code, f"code {int(event.code)}")
+                if kind is riglink.StrokeEventKind.REFUSED:
+                    self._cut.append(StrokeOutcome.not_flown(
+                        ticket=ticket, status=REFUSED,
+                        reason=f"the rig refused the stroke: {why} (stroke_lead {self.stroke_lead:g} s)"))
+                else:
+                    self._cut.append(self._interrupted(book, reason=f"the rig cut the stroke: {why}",
+                                                       same_session=True))
+                self._take_wings_back()
+        return tuple(out)
+
+    def _device_done(self, book: _Book, *, now: float) -> None:
+        """The device played the stroke to its end: the wings are the host's again, where the plan left them."""
+        self._player.device_ended(now=now)
+        ticket = book.ticket
+        if ticket.return_stroke is None:
+            q_r, q_l, _, _ = ticket.stroke.wings(t=ticket.stroke.duration)
+            self.backend.limiter.reset(right=float(q_r), left=float(q_l))
+        else:
+            self.backend.limiter.reset(right=0.0, left=0.0)
+        self._flying = None
+        book.due = now + self._result_delay
+        book.end_counts = self._stroke_counts()
+        self._pending.append(book)
+
+    def _take_wings_back(self) -> None:
+        """The stroke the device played was cut: the player drops it and the limiter restarts from the measured
+        wings, so the next setpoint (which ends the stroke on the device) moves them from where they are."""
+        self._player.abort()
+        self._flying = None
+        telemetry = self.backend.read_telemetry()
+        if telemetry is not None and telemetry.measured:
+            self.backend.limiter.reset(right=telemetry.right, left=telemetry.left)
+
     def _send_streamed(self, setpoint: tuple[float, float], *, dt: float, now: float) -> LimitedSetpoint:
         """Re-send the held streamed pair: limited as every setpoint, counted only as rate-limited, and that once
         (it was counted as rejected or clamped when it arrived, :meth:`stream`)."""
@@ -488,6 +623,7 @@ class SetpointStreamer:
         for telemetry in frames:
             if not telemetry.measured:
                 continue
+            self._track_device_error(telemetry)
             k = bisect_right(self._sent, telemetry.sampled, key=lambda entry: entry[0]) - 1
             if k < 0:
                 continue  # before every setpoint still kept: nothing to compare with
@@ -497,8 +633,33 @@ class SetpointStreamer:
                 if not book.closed:
                     book.max_error = error if math.isnan(book.max_error) else max(book.max_error, error)
 
-    def _check_continuity(self) -> None:
-        """Interrupt the strokes under way if the link went down or the device started a new session."""
+    def _track_device_error(self, telemetry: Telemetry) -> None:
+        """A frame against the stroke the device plays, at the frame's instant in the stroke (its device time
+        from the reported start): the planned down-stroke or return."""
+        book = self._flying
+        if book is None or book.device_id is None or not math.isfinite(book.device_start) or \
+                telemetry.device_time is None:
+            return
+        ticket = book.ticket
+        tau = telemetry.device_time - book.device_start
+        if tau < 0.0:
+            return
+        if tau <= ticket.stroke.duration or ticket.return_stroke is None:
+            q_r, q_l, _, _ = ticket.stroke.wings(t=tau)
+        else:
+            q_r, q_l, _, _ = ticket.return_stroke.wings(t=tau - ticket.stroke.duration)
+        error = max(abs(telemetry.right - float(q_r)), abs(telemetry.left - float(q_l)))
+        book.max_error = error if math.isnan(book.max_error) else max(book.max_error, error)
+
+    def _check_continuity(self, *, now: float) -> None:
+        """Interrupt the strokes under way if the link went down or the device started a new session, or the device
+        that plays the flying stroke has not reported its end in time."""
+        flying = self._flying
+        if flying is not None and flying.device_id is not None and now > flying.deadline:
+            self._cut.append(self._interrupted(flying, reason=(
+                f"the rig did not report the stroke's end within {DEVICE_REPORT_TIMEOUT:g} s of its planned end"),
+                same_session=True))
+            self._take_wings_back()
         books = ([self._flying] if self._flying is not None else []) + self._pending
         if not books:
             return
@@ -577,10 +738,24 @@ class SetpointStreamer:
     def _timing(self, book: _Book) -> dict:
         """The outcome's timing fields (``timing_ok``, ``max_setpoint_gap``) of a closed book; a late one is kept
         for :meth:`take_stats`."""
+        if book.device_id is not None:
+            return self._device_timing(book)
         on_time = book.max_gap <= self.gap_budget
         if not on_time:
             self._late.append((book.ticket.command_id, book.max_gap))
         return {"timing_ok": on_time, "max_setpoint_gap": book.max_gap}
+
+    def _device_timing(self, book: _Book) -> dict:
+        """A stroke the device played is on time if it reported its start, its end and its return's end, each at its
+        planned offset within :data:`DEVICE_TIMING_TOLERANCE`; the host sent no setpoint of it (gap 0)."""
+        start, end, back_end = book.device_instants()
+        ticket = book.ticket
+        on_time = abs(end - start - ticket.stroke.duration) <= DEVICE_TIMING_TOLERANCE
+        if ticket.return_stroke is not None:
+            on_time = on_time and abs(back_end - end - ticket.return_stroke.duration) <= DEVICE_TIMING_TOLERANCE
+        if not on_time and all(math.isfinite(t) for t in book.device_instants()[:2]):
+            self._late.append((ticket.command_id, 0.0))  # played, but not at its planned instants
+        return {"timing_ok": bool(on_time), "max_setpoint_gap": 0.0}
 
     def _interrupted(self, book: _Book, *, reason: str, same_session: bool) -> StrokeOutcome:
         book.closed = True
@@ -599,25 +774,39 @@ class SetpointStreamer:
         end; an instant not reached yet (a cut stroke) reads the latest frame, and a return whose start was not
         reached is NaN."""
         stroke, back = book.ticket.stroke, book.ticket.return_stroke
-        start = book.started + self.backend.playout_delay
-        down_end = start + stroke.duration
-        roll_0, _ = self._state_at(start)
-        roll_1, rate_1 = self._state_at(down_end)
+        if book.device_id is not None:  # the device's own instants, on its clock
+            device = True
+            start, down_end, back_end = book.device_instants()
+        else:
+            device = False
+            start = book.started + self.backend.playout_delay
+            down_end = start + stroke.duration
+            back_end = down_end + (back.duration if back is not None else 0.0)
+        roll_0, _ = self._state_at(start, device=device)
+        roll_1, rate_1 = self._state_at(down_end, device=device)
         if back is None:
             return roll_1 - roll_0, rate_1, math.nan, math.nan
-        if not (self._history and self._history[-1].sampled >= down_end):
+        reached = self._history and math.isfinite(down_end) and self._frame_time(self._history[-1], device) >= down_end
+        if not reached:
             return roll_1 - roll_0, rate_1, math.nan, math.nan
-        roll_2, rate_2 = self._state_at(down_end + back.duration)
+        roll_2, rate_2 = self._state_at(back_end, device=device)
         return roll_1 - roll_0, rate_1, roll_2 - roll_1, rate_2
 
-    def _state_at(self, when: float) -> tuple[float, float]:
-        """(roll [rad], roll rate [rad/s]) at host time ``when`` [s]: interpolated linearly between the telemetry
-        frames around it; the latest frame if none describes a later time, the oldest kept if none an earlier one;
-        NaN without a roll encoder or telemetry."""
+    @staticmethod
+    def _frame_time(frame: Telemetry, device: bool) -> float:
+        """When ``frame`` describes: on the device clock [s] for ``device`` (NaN if it has none), else on the host's."""
+        if not device:
+            return frame.sampled
+        return frame.device_time if frame.device_time is not None else math.nan
+
+    def _state_at(self, when: float, *, device: bool = False) -> tuple[float, float]:
+        """(roll [rad], roll rate [rad/s]) at host time ``when`` [s] (with ``device``, device time): interpolated
+        linearly between the telemetry frames around it; the latest frame if none describes a later time, the
+        oldest kept if none an earlier one; NaN without a roll encoder or telemetry."""
         history = self._history
         if not history or not math.isfinite(when):
             return _encoder(self.backend.read_telemetry())
-        times = [frame.sampled for frame in history]
+        times = [self._frame_time(frame, device) for frame in history]
         k = bisect_left(times, when)
         if k >= len(history):
             return _encoder(history[-1])
@@ -642,6 +831,8 @@ class SetpointStreamer:
             outcomes.append(self._interrupted(
                 flying, reason=f"{reason} during its return" if flying.returning else reason,
                 same_session=flying.session == self.backend.session))
+            if flying.device_id is not None:
+                self._take_wings_back()
             self._flying = None
         outcomes += [StrokeOutcome.not_flown(ticket=ticket, status=REFUSED,
                                              reason=f"{reason} before the stroke started")

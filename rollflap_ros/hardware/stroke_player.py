@@ -7,7 +7,9 @@ If the ticket plans a return stroke (:attr:`~rollflap_ros.domain.outcome.StrokeT
 plays it in real time right after the down-stroke, on the plan's time base (it starts at the down-stroke's planned
 end), and then holds the stroke-start pose (0, 0) until the next stroke or streamed setpoint: that is where the plan
 leaves the wings, and a closed loop plans its next cycle for seconds (a fit and a plan), during which the wings must
-stay where its model has them. Without a return it holds the down-stroke's final pose. Streamed setpoints are passed
+stay where its model has them. Without a return it holds the down-stroke's final pose. A device that plays whole
+strokes itself takes the stroke over at its start (:meth:`StrokePlayer.hand_over`: phase DEVICE, nothing to send)
+and hands the wings back at its end (:meth:`StrokePlayer.device_ended`), as if the player had played it. Streamed setpoints are passed
 through while they keep coming (not while a stroke or its return flies). When neither a stream nor a final pose
 without a return is fresh for ``watchdog_timeout``, :meth:`StrokePlayer.setpoint` returns None: the caller moves the
 wings to the safe pose (slowly, :class:`~rollflap_ros.hardware.streamer.SetpointStreamer`).
@@ -28,6 +30,7 @@ class Phase(str, enum.Enum):
     PREPOSITION = "preposition"
     FLYING = "flying"
     RETURNING = "returning"
+    DEVICE = "device"  # the device plays the stroke (and its return) itself: nothing to send until it ends
     HOLDING = "holding"
     STREAMING = "streaming"
 
@@ -95,10 +98,32 @@ class StrokePlayer:
         first = [self._active] if self._active is not None and self.phase is Phase.PREPOSITION else []
         return first + list(self._queue)
 
+    def hand_over(self) -> None:
+        """The stroke that just started (phase FLYING) is played by the device itself: phase DEVICE until
+        :meth:`device_ended` or :meth:`abort`."""
+        if self.phase is not Phase.FLYING:
+            raise ValueError(f"StrokePlayer.hand_over: no stroke just started (phase {self.phase.value})")
+        self.phase = Phase.DEVICE
+
+    def device_ended(self, *, now: float) -> StrokeTicket | None:
+        """The device played the handed-over stroke to its end (its return's, if planned) at host time ``now`` [s]:
+        hold where it left the wings, as after a stroke the player played. Returns the stroke, or None if none was
+        handed over."""
+        if self.phase is not Phase.DEVICE:
+            return None
+        ticket = self._active
+        if ticket.return_stroke is None:
+            q_r, q_l, _, _ = ticket.stroke.wings(t=ticket.stroke.duration)
+            self._final, self._returned = (float(q_r), float(q_l)), False
+        else:
+            self._final, self._returned = (0.0, 0.0), True
+        self._active, self.phase, self._since = None, Phase.HOLDING, now
+        return ticket
+
     def abort(self) -> StrokeTicket | None:
         """Drop the flying stroke, down-stroke or return (its stream was cut: link lost, device restarted) and return
         it; queued strokes stay, and the next one starts from the start pose as usual. None if no stroke is flying."""
-        if self.phase not in (Phase.FLYING, Phase.RETURNING):
+        if self.phase not in (Phase.FLYING, Phase.RETURNING, Phase.DEVICE):
             return None
         ticket, self._active, self.phase = self._active, None, Phase.IDLE
         return ticket
@@ -110,6 +135,9 @@ class StrokePlayer:
         ``position`` is where the wings are (measured, or the last limited setpoint).
         """
         events: list[StrokeEvent] = []
+        if self.phase is Phase.DEVICE:
+            self._last_now = now
+            return None, events
         dt = now - self._last_now if math.isfinite(self._last_now) else 0.0
         self._last_now = now
         if self._active is None and self._queue:

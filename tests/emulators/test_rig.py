@@ -126,15 +126,18 @@ def test_a_setpoint_is_stamped_with_its_sample_time_wrapping_at_2_to_the_32_us()
             backend.close()
 
 
-@pytest.mark.parametrize("device_version", [1, 3])
+@pytest.mark.parametrize("device_version", [1, 4])
 def test_version_mismatch_refused(device_version):
-    # A v1 firmware (setpoints timed by arrival) or a newer one: refused, the message names both versions.
+    # A v1 firmware (setpoints timed by arrival) or one claiming a newer version than it was asked for: refused, the
+    # message names both.
     with RigEmulator(version=device_version) as emu:
-        with pytest.raises(DeviceError, match=f"device speaks protocol v{device_version}, this host speaks v2"):
+        if device_version == 4:
+            emu._served = lambda: (4,)  # a broken firmware that answers with its own version, not the host's
+        with pytest.raises(DeviceError, match=f"device speaks protocol v{device_version}, this host speaks v2..v3"):
             RigBackend(calibration=CAL).open(port=emu.port, baud=115200)
 
 
-def test_a_v1_host_is_answered_and_refused_by_a_v2_device():
+def test_a_v1_host_is_answered_and_refused_by_a_v3_device():
     emu = RigEmulator()
     sent = []
     emu.send = sent.append
@@ -142,7 +145,7 @@ def test_a_v1_host_is_answered_and_refused_by_a_v2_device():
     head_payload = bytes.fromhex("A5 5A 01 01 07 00 08 01 00 F4 01 00 00 00 00")
     emu.on_bytes(head_payload + struct.pack("<H", crc16_bitwise(head_payload)), 0.0)
     replies = [f.message() for f in riglink.FrameReader().feed(b"".join(sent))]
-    assert replies[0].version == 2 and replies[0].role == riglink.Role.DEVICE
+    assert replies[0].version == riglink.PROTOCOL_VERSION == 3 and replies[0].role == riglink.Role.DEVICE
     assert replies[1] == riglink.ErrorReply(code=ErrorCode.BAD_VERSION, ref_seq=7)
     assert not emu.status & Status.ARMED
 

@@ -14,6 +14,7 @@ import struct
 import time
 from dataclasses import dataclass
 
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
 from rollflap_ros.hardware.calibration import Calibration, load_calibration
 from device_process import ChildDevice
 from support import REPO, Collector, spin_until
@@ -63,6 +64,8 @@ def _wait_beyond(kind: str, emu, *, since: int, beyond: float, timeout: float) -
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         with emu._lock:
+            if kind == "rig" and emu.playing is not None and emu.wings[0] > beyond:  # a v3 rig plays it itself
+                return True
             if any(received_angles(kind, e)[0] > beyond for e in _received(kind, emu)[since:]):
                 return True
         time.sleep(0.001)
@@ -115,6 +118,11 @@ def _serve(conn, kind: str, port: str, options: dict) -> None:
             elif command == "state":
                 with emu._lock:
                     conn.send(_state(kind, emu))
+            elif command == "wait_beyond":  # args (since, beyond [rad], timeout [s]): mid-stroke yet?
+                conn.send(_wait_beyond(kind, emu, since=args[0], beyond=args[1], timeout=args[2]))
+            elif command == "played":  # rig: what it played itself (protocol v3), and where the stream took over
+                with emu._lock:
+                    conn.send((dict(emu.resumes), [frame for _, _, frame, _ in emu.stroke_log]))
             # A fault answers with the length of the device's log at the fault, taken under the device's lock: the
             # setpoints logged from that index on came after it (a driver that re-arms within a millisecond may
             # already stream by the time another command could ask).
@@ -172,6 +180,11 @@ class DeviceProcess(ChildDevice):
     def state(self) -> dict:
         return self.call("state")
 
+    def played(self) -> tuple[dict, list]:
+        """rig: ``resumes`` (index into :meth:`received` -> the wings [rad] when that SETPOINT came, the first after
+        each stroke the rig played itself) and every STROKE it accepted (riglink.StrokeFrame), oldest first."""
+        return self.call("played")
+
 
 
 # ---- what a device received must satisfy ---------------------------------------------------------------------------
@@ -191,8 +204,12 @@ class SetpointAudit:
 
 
 def audit_rig(received: list, *, cal: Calibration, resets: dict[int, tuple[float, float]] | None = None,
-              max_step_time: float = 0.02) -> SetpointAudit:
-    """Angle and speed limits of every SETPOINT the emulated rig received.
+              max_step_time: float = 0.02, strokes: list = ()) -> SetpointAudit:
+    """Angle and speed limits of every SETPOINT the emulated rig received, and of every stroke it played itself.
+
+    ``strokes``: the STROKE frames (protocol v3) the rig accepted; each stroke and its return must stay inside the
+    angle limits at speeds within the speed limit (sampled with the kinks, ``domain.stroke.motion_bounds``), and the
+    first SETPOINT after each must be one limited step from where the rig's wings were (pass those in ``resets``).
 
     The speed check is exact: each frame carries the host time it was sampled at, and the driver's limiter allows
     at most ``max_speed * min(dt, max_step_time)`` between two ticks ``dt`` apart. ``resets`` maps indices into
@@ -225,6 +242,21 @@ def audit_rig(received: list, *, cal: Calibration, resets: dict[int, tuple[float
                     f"#{index} {joint.name}: {before:.6f} -> {value:.6f} rad in {dt * 1e3:.3f} ms "
                     f"(limit {joint.max_speed} rad/s)")
         previous = (host_us, values)
+    for frame in strokes:
+        audit.setpoints += 1
+        stroke = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                        peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
+        back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                             duration_right=frame.return_right, duration_left=frame.return_left)
+                if frame.has_return else None)
+        bounds = motion_bounds(stroke=stroke, return_stroke=back)
+        for joint, low, high, speed in zip(joints, bounds.low, bounds.high, bounds.speed):
+            if low < joint.min_angle - slack or high > joint.max_angle + slack:
+                audit.angle_violations += 1
+                audit.worst_angle = audit.worst_angle or f"stroke {frame.stroke_id} {joint.name} {low}..{high}"
+            if speed > joint.max_speed * (1 + 1e-9):
+                audit.speed_violations += 1
+                audit.worst_speed = audit.worst_speed or f"stroke {frame.stroke_id} {joint.name} at {speed} rad/s"
     return audit
 
 

@@ -52,12 +52,13 @@ def at_rest(client, dev) -> int:
 
 def fly_long(client, dev, profiles, command_id: int, *, wait: bool = True, **stroke) -> int:
     """Fly LONG_STROKE (or ``stroke``'s changes to it) from rest; with ``wait``, wait until it is in mid-stroke: the
-    device received a setpoint beyond MID_STROKE on the right wing since the wings were at rest. Returns the device
-    log's length at rest."""
+    right wing past MID_STROKE since the wings were at rest (a rig's own wings, as it plays strokes itself; a
+    setpoint the device received, for the others), watched in the device's process. Returns the device log's
+    length at rest."""
     start = at_rest(client, dev)
     profiles.publish(good_profile(command_id, **{**LONG_STROKE, **stroke}))
     if wait:
-        assert client.wait(lambda: any(angles(dev, e)[0] > MID_STROKE for e in dev.received()[start:][-5:]), 10.0), \
+        assert dev.call("wait_beyond", (start, MID_STROKE, 10.0)), \
             (dev.received()[-3:], client.process.output()[-3000:])
     return start
 
@@ -99,7 +100,9 @@ def cut_and_check(client, dev, results, profiles, figures, *, cut, restore, comm
 def audit(dev, *, marks: list[int], figures):
     received = dev.received()
     if dev.kind == "rig":
-        result = audit_rig(received, cal=CAL["rig"], resets={m: (0.0, 0.0) for m in marks})
+        resumes, strokes = dev.played()
+        result = audit_rig(received, cal=CAL["rig"], resets={**resumes, **{m: (0.0, 0.0) for m in marks}},
+                           strokes=strokes)
     else:
         result = audit_targets(received, cal=CAL[dev.kind], reconnects=tuple(marks))
     figures.add("setpoints_checked", result.setpoints)

@@ -1,4 +1,5 @@
 import math
+import struct
 
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -14,7 +15,8 @@ def test_setpoint_frame_by_hand():
     head_payload = bytes.fromhex("A5 5A 02 02 02 01 0C 78 56 34 12 20 A1 07 00 70 2F FC FF")
     assert crc16_bitwise(head_payload) == 0xB637
     expected = head_payload + bytes.fromhex("37 B6")
-    frame = riglink.encode_frame(message=riglink.Setpoint(right=0.5, left=-0.25, host_time_us=0x12345678), seq=0x0102)
+    frame = riglink.encode_frame(message=riglink.Setpoint(right=0.5, left=-0.25, host_time_us=0x12345678), seq=0x0102,
+                                 version=2)
     assert frame == expected
     assert riglink.frame_size(MsgType.SETPOINT) == len(expected) == 21
 
@@ -46,7 +48,7 @@ def test_every_message_round_trips():
     frames = FrameReader().feed(stream)
     assert [f.seq for f in frames] == list(range(len(messages)))
     assert [f.message() for f in frames] == messages
-    assert all(f.version == 2 for f in frames)
+    assert all(f.version == riglink.PROTOCOL_VERSION for f in frames)
 
 
 def test_encoding_refuses_nonfinite_and_oversized_angles():
@@ -107,3 +109,41 @@ def test_a_flipped_bit_is_caught_and_the_rest_survive(items, position, bit):
     got = reader.feed(bytes(victim) + b"".join(frames[1:]) + bytes(80))
     assert [f.seq for f in got] == [s for s, _, _ in items[1:]]
     assert reader.crc_errors + reader.framing_errors + reader.bytes_dropped > 0
+
+
+def test_stroke_frame_by_hand():
+    # docs/rig-protocol.md's v3 worked example: A5 5A | v3 | type 08 | seq 0x0010 | len 39 | stroke_id 7 | start
+    # 0x0123456789 us | triangular | 100000 us | 1.2 rad, 0.9 rad in urad | peaks 500000 ppm | no return | CRC.
+    head_payload = bytes.fromhex(
+        "A5 5A 03 08 10 00 27 07 00 89 67 45 23 01 00 00 00 00 A0 86 01 00 80 4F 12 00 A0 BB 0D 00"
+        " 20 A1 07 00 20 A1 07 00 00 00 00 00 00 00 00 00")
+    expected = head_payload + struct.pack("<H", crc16_bitwise(head_payload))
+    message = riglink.StrokeFrame(stroke_id=7, start_us=0x0123456789, profile="triangular", duration=0.1,
+                                  sweep_right=1.2, sweep_left=0.9, peak_right=0.5, peak_left=0.5)
+    assert riglink.encode_frame(message=message, seq=0x0010) == expected
+    assert riglink.frame_size(MsgType.STROKE) == len(expected) == 48
+    [frame] = riglink.FrameReader().feed(expected)
+    assert frame.message() == message and not message.has_return
+
+
+def test_stroke_event_round_trips_and_stroke_fields_out_of_range_are_refused_by_name():
+    event = riglink.StrokeEvent(stroke_id=65535, kind=riglink.StrokeEventKind.ABORTED,
+                                code=riglink.StrokeRefusal.HOST_STREAM, device_time_us=2**64 - 1)
+    assert riglink.decode_message(message_type=MsgType.STROKE_EVENT, payload=event.pack()) == event
+    assert riglink.frame_size(MsgType.STROKE_EVENT) == 21
+    good = dict(stroke_id=1, start_us=10, profile="smooth", duration=0.1, sweep_right=1.0, sweep_left=1.0,
+                peak_right=0.5, peak_left=0.5, return_right=0.2, return_left=0.15)
+    assert riglink.StrokeFrame.unpack(riglink.StrokeFrame(**good).pack()) == riglink.StrokeFrame(**good)
+    for field, bad, words in (("profile", "square", "profile"), ("duration", math.nan, "stroke duration"),
+                              ("duration", -0.1, "stroke duration"), ("sweep_right", math.inf, "sweep_right"),
+                              ("peak_left", 1.5, "peak_left"), ("return_right", 1e9, "return_right"),
+                              ("start_us", -1, "start_us")):
+        with pytest.raises(ValueError, match=words):
+            riglink.StrokeFrame(**{**good, field: bad}).pack()
+    # A profile code the host does not know, or a kind/code outside the enums: a payload that does not decode.
+    payload = bytearray(riglink.StrokeFrame(**good).pack())
+    payload[10] = 9
+    with pytest.raises(ValueError, match="bad STROKE payload"):
+        riglink.decode_message(message_type=MsgType.STROKE, payload=bytes(payload))
+    with pytest.raises(ValueError, match="bad STROKE_EVENT payload"):
+        riglink.decode_message(message_type=MsgType.STROKE_EVENT, payload=bytes([1, 0, 99, 0]) + bytes(8))

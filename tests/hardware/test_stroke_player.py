@@ -181,3 +181,38 @@ def test_abort_drops_a_stroke_during_its_return():
     assert player.abort().command_id == 7 and player.phase is Phase.IDLE
     setpoint, events = player.setpoint(now=0.16, position=(0.5, 0.5))
     assert setpoint is None and not events  # nothing more of it: the caller moves to the safe pose
+
+
+def _started(player, ticket):
+    player.play(ticket)
+    player.setpoint(now=0.0, position=(0.0, 0.0))
+    _, events = player.setpoint(now=0.1, position=(0.0, 0.0))
+    assert [e.kind for e in events] == ["started"]
+
+
+def test_a_stroke_handed_to_the_device_sends_nothing_until_it_ends_then_holds_its_end_pose_under_the_watchdog():
+    player = StrokePlayer(watchdog_timeout=0.2, settle_time=0.05)
+    _started(player, StrokeTicket(stroke=STROKE, command_id=4))
+    player.hand_over()
+    assert player.phase is Phase.DEVICE
+    # Long past the stroke's planned end the player still has nothing to send: the device owns the wings.
+    assert player.setpoint(now=5.0, position=(0.0, 0.0)) == (None, [])
+    assert player.device_ended(now=5.0).command_id == 4
+    assert player.phase is Phase.HOLDING
+    assert player.setpoint(now=5.1, position=(1.0, 1.5))[0] == pytest.approx((1.0, 1.5))  # the down-stroke's end
+    assert player.setpoint(now=5.21, position=(1.0, 1.5))[0] is None  # no return: the watchdog runs from the end
+    assert player.device_ended(now=6.0) is None  # nothing handed over any more
+
+
+def test_a_stroke_and_return_handed_to_the_device_hold_the_start_pose_and_abort_drops_a_handed_over_stroke():
+    back = ReturnStroke(profile="triangular", sweep_right=1.0, sweep_left=1.5, duration_right=0.2, duration_left=0.3)
+    player = StrokePlayer(watchdog_timeout=0.2, settle_time=0.05)
+    _started(player, StrokeTicket(stroke=STROKE, command_id=5, return_stroke=back))
+    with pytest.raises(ValueError, match="no stroke just started"):
+        StrokePlayer(watchdog_timeout=0.2).hand_over()
+    player.hand_over()
+    player.device_ended(now=1.0)
+    assert player.setpoint(now=30.0, position=(0.0, 0.0))[0] == (0.0, 0.0)  # the start pose, held without watchdog
+    _started(player, StrokeTicket(stroke=STROKE, command_id=6))
+    player.hand_over()
+    assert player.abort().command_id == 6 and player.phase is Phase.IDLE

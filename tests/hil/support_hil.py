@@ -39,6 +39,9 @@ def _serve(conn, port: str, c_star: float, stroke_duration: float, i_star: float
                 with rig._lock:
                     log = rig.setpoint_log[args or 0:]
                 conn.send([(t, sp.right, sp.left) for t, _, sp in log])
+            elif command == "played":  # what the rig played itself (protocol v3), and where the stream took over
+                with rig._lock:
+                    conn.send((dict(rig.resumes), [frame for _, _, frame, _ in rig.stroke_log]))
             elif command == "playout":
                 with rig._lock:
                     log, late = rig.playout_log[args or 0:], [servo.late for servo in rig.servos]
@@ -116,6 +119,12 @@ class RigProcess(ChildDevice):
         """(arrival time [s], right [rad], left [rad]) of every SETPOINT the emulated rig applied, from number
         ``since`` on."""
         return self._call("setpoints", since)
+
+    def played(self) -> tuple[dict, list]:
+        """``resumes``: index into :meth:`setpoints` -> the wings [rad] when that SETPOINT came, the first after each
+        stroke the rig played itself (protocol v3); and every STROKE it accepted (riglink.StrokeFrame), oldest
+        first."""
+        return self._call("played")
 
     def playout(self, since: int = 0) -> dict:
         """``log``: (device arrival, device due time) [s] of every SETPOINT from number ``since`` on; ``late``: per

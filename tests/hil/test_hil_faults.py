@@ -15,6 +15,7 @@ import pytest
 
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.msg import RollCommand
 from support import REPO, installed_executable, wait_for_match
@@ -66,14 +67,29 @@ def why(driver, rig) -> tuple:
             driver.process.output()[-3000:])
 
 
-def assert_limited(setpoints) -> None:
-    """(time, right, left) [s, rad] setpoints: inside the limits, and each step at most max_speed x 20 ms."""
+def assert_limited(setpoints, rig=None, *, first: int = 0) -> None:
+    """(time, right, left) [s, rad] setpoints: inside the limits, and each step at most max_speed x 20 ms; ``first``:
+    the index in the rig's log of ``setpoints[0]``.
+
+    With ``rig``, also what it played itself (protocol v3): every stroke it accepted inside the limits at speeds
+    within the speed limit, and the first setpoint after each such stroke one step from where the rig's wings were
+    then (not from the setpoint before the stroke)."""
+    resumes, strokes = rig.played() if rig is not None else ({}, [])
     for _, right, left in setpoints:
         for joint, angle in zip(CAL.joints, (right, left)):
             assert joint.min_angle - 1e-6 <= angle <= joint.max_angle + 1e-6, (joint.name, angle)
     for k, ((_, r0, l0), (_, r1, l1)) in enumerate(zip(setpoints, setpoints[1:])):
+        r0, l0 = resumes.get(first + k + 1, (r0, l0))
         for joint, a, b in zip(CAL.joints, (r0, l0), (r1, l1)):
             assert abs(b - a) <= joint.max_speed * 0.02 + 2e-6, (joint.name, a, b, k, setpoints[max(0, k - 3):k + 4])
+    for frame in strokes:
+        stroke = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                        peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
+        back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                             duration_right=frame.return_right, duration_left=frame.return_left)
+                if frame.has_return else None)
+        problem = CAL.limiter().outside(**vars(motion_bounds(stroke=stroke, return_stroke=back)))
+        assert not problem, (frame, problem)
 
 
 def test_an_estop_mid_stroke_is_reported_interrupted_and_the_rig_flies_again_after_reactivation(rig_driver):
@@ -102,7 +118,7 @@ def test_an_estop_mid_stroke_is_reported_interrupted_and_the_rig_flies_again_aft
     flown = driver.result_for(3, 15.0)
     assert flown is not None and flown.status == "flown" and math.isfinite(flown.flown_roll), flown
     assert math.isfinite(flown.max_wing_tracking_error)  # the rig measures its wings
-    assert_limited(rig.setpoints())
+    assert_limited(rig.setpoints(), rig)
 
 
 def test_a_device_restart_mid_stroke_is_reported_interrupted_and_the_next_stroke_flies(rig_driver):
@@ -128,8 +144,8 @@ def test_a_device_restart_mid_stroke_is_reported_interrupted_and_the_next_stroke
     # Before and after the restart, inside the limits and the speed limit; the first setpoint after it is one
     # limited step from where the restarted rig reported its wings (the emulator powers up with them at 0).
     log = rig.setpoints()
-    assert_limited(log[:restart])
-    assert_limited([(0.0, 0.0, 0.0)] + log[restart:])
+    assert_limited(log[:restart], rig)
+    assert_limited([(0.0, 0.0, 0.0)] + log[restart:], rig, first=restart - 1)
 
 
 def test_sigint_parks_the_wings_and_the_driver_exits_cleanly(rig_driver):
@@ -143,5 +159,5 @@ def test_sigint_parks_the_wings_and_the_driver_exits_cleanly(rig_driver):
     assert cut is not None and (cut.status, cut.reason) == ("interrupted", "driver shutting down"), cut
     parking = rig.setpoints()[n - 1:]
     assert parking[-1][1:] == pytest.approx((0.0, 0.0), abs=1e-6) and len(parking) > 20, parking[-3:]
-    assert_limited(parking)
+    assert_limited(parking, rig, first=n - 1)
     assert max(abs(w) for w in rig.state()["wings"]) < 1e-3

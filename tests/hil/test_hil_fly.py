@@ -12,7 +12,7 @@ What the test asserts:
 
 - 30 deg (absolute, from the rig's power-up roll): reached, |30 deg - roll| <= 0.5 deg and |roll rate| <= 0.01 rad/s
   on /roll_state after the result, in at most MOST_30 strokes. The rate /roll_state shows after each stroke falls:
-  the last is at most HIL_RATE (the controller's rate_tolerance here, 0.01 rad/s) and below the largest before it.
+  the last is at most HIL_RATE (the controller's default rate_tolerance, 0.005 rad/s) and below the largest before it.
 - then 120 deg beyond the roll there (sent as an absolute target): reached within 0.5 deg in at most MOST_120
   strokes, at most HIL_RATE after the last stroke.
 - the controller's estimates after each goal: C* within 2 % of the rig's hidden 1.5, I* within 0.01 of its 0.1.
@@ -28,18 +28,8 @@ than ``rate_tolerance``. Measured on this project's 2-core machine (3 runs): 30 
 4-5, the estimates C* 1.496-1.502, I* 0.099-0.101 after the first cycle.
 - every stroke the controller sent carried its planned return, and the driver flew it (status "flown", a finite
   return roll, no setpoint clamped or rejected), with the wings back at the stroke-start pose after each goal.
-- A stroke whose setpoint stream stalled did not fly the planned cycle, and the loop needs a stroke more to mend it:
-  each such stroke raises its goal's stroke bound by one, and is reported. Stalled, at the emulated rig: a setpoint
-  later than its due time, or an arrival gap of more than STALL (the rig's playout buffer, 20 ms) between the
-  stroke's setpoints. Within the buffer a gap costs nothing: the rig plays the stream on the host's time base.
-- More than MAX_STALLED stalled strokes in one goal: the rig did not fly the controller's cycles, so the loop cannot
-  be judged; the goal is canceled and the test skipped, saying so. A cycle nets the difference of a down-stroke and
-  a return that rolls the body back further than the down-stroke rolled it, so a down-stroke flown a fifth off
-  turns a cycle around, and a stream that keeps stalling makes the loop run away rather than converge.
-
-With an 8 ms playout buffer instead, this test failed 2 of 4 runs: gaps of 8-18 ms bent strokes by up to 31 %,
-and each bent cycle left the body rolling for two or three strokes more (docs/measurements.md, "The playout delay").
-A bent cycle does not bend the estimates: the controller leaves out of its fit a cycle its model cannot explain.
+- every stroke was played by the rig itself (rig link v3: ``timing_ok``, no setpoint streamed during it), with two
+  CPU-bound processes beside the whole test (a busy lab PC): nothing is skipped or flown again for load.
 
 The rig is continuous (nothing re-centres the body between cycles); the driver flies each profile's planned return
 itself and then holds the stroke-start pose until the next profile, with its default ``watchdog_timeout`` (0.2 s),
@@ -52,7 +42,6 @@ its 500 Hz /roll_state and /joint_states costs the driver a send, so the driver 
 """
 from __future__ import annotations
 
-import bisect
 import math
 import time
 
@@ -60,8 +49,9 @@ import pytest
 
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
-from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.calibration import load_calibration
+from rollflap_ros import controller_node
+from rollflap_ros.harness.load import cpu_load
 from support import REPO, NodeProcess, installed_executable
 from test_controller_node import JUDGED_STATES, Rig, _reached
 
@@ -70,18 +60,15 @@ TRUE_C, TRUE_I, NOISE = 1.5, 0.1, 0.0005  # the hidden model; encoder noise [rad
 CALIBRATION = str(REPO / "launch_scripts" / "calibration" / "rig.yaml")
 # The planner's speed limit, given as hil.launch.py gives it: the calibration's max_speed, by the driver's loader.
 MAX_WING_SPEED = min(joint.max_speed for joint in load_calibration(CALIBRATION).joints)
-DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION, settle_time=0.05)
+DRIVER = dict(backend="rig", baud=1000000, calibration_file=CALIBRATION)  # every other parameter at its default
 # s of rig time after a stroke's result at which its residual rate is read: the controller's own CYCLE_MARGIN.
 AFTER_RESULT = 0.05
-# s: an arrival gap between a stroke's setpoints at the rig that its playout buffer does not hide.
-STALL = riglink.PLAYOUT_DELAY
-MOST_30, MOST_120 = 6, 10  # strokes, without a stall (see the module docstring)
-MAX_STALLED = 2  # stalled strokes in one goal beyond which it is not judged (see the module docstring)
+MOST_30, MOST_120 = 6, 10  # strokes (see the module docstring)
 GOAL_TIMEOUT = 120.0  # s
-# The controller's rate_tolerance here [rad/s] (its default 0.005 on the sim): a cycle on this real-time rig leaves
-# 0.001-0.05 rad/s however good the model (the stream's timing, the coast over the next cycle's planning), so
-# 0.005 is met by chance and the loop dithers about the target (12 strokes in one run, the body within 0.6 deg).
-HIL_RATE = 0.01
+# CPU-bound processes beside the whole test, and the longest each may live [s].
+LOAD, LOAD_SECONDS = 2, 600.0
+# The controller's rate_tolerance [rad/s]: its shipped default (the node runs with every default but its debug log).
+HIL_RATE = next(spec.default for spec in controller_node.CONTROLLER_PARAMS if spec.name == "rate_tolerance")
 
 
 def _stamp(msg) -> float:
@@ -96,8 +83,6 @@ class FlyRig(Rig):
     def __init__(self, context) -> None:
         self.residual: dict = {}
         self._judged = 0  # results given their residual state so far
-        self.setpoint_log: list = []  # the emulated rig's logs, as fetched so far (_rig_logs)
-        self.playout_log: list = []
         super().__init__(context)
 
     def _keep(self, into: list, *, ours: bool = False):
@@ -118,6 +103,11 @@ class FlyRig(Rig):
 
 @pytest.fixture(scope="module")
 def hil(tmp_path_factory):
+    with cpu_load(processes=LOAD, seconds=LOAD_SECONDS):
+        yield from _hil(tmp_path_factory)
+
+
+def _hil(tmp_path_factory):
     import rclpy
 
     logs = tmp_path_factory.mktemp("hil_fly")
@@ -128,8 +118,7 @@ def hil(tmp_path_factory):
                      "-p", "stroke_duration:=0.1", "-p", f"max_wing_speed:={MAX_WING_SPEED}"], logs / "planner.log",
                     cwd=REPO),
         # Debug: its log says, cycle by cycle, what it planned, what the rig flew and what it fitted.
-        NodeProcess([installed_executable("controller_node"), "--ros-args", "-p", f"rate_tolerance:={HIL_RATE}",
-                     "--log-level", "roll_controller:=debug"], logs / "controller.log", cwd=REPO),
+        NodeProcess([installed_executable("controller_node"), "--ros-args", "--log-level", "roll_controller:=debug"], logs / "controller.log", cwd=REPO),
     ]
     emulator = None
     context = rclpy.context.Context()
@@ -172,42 +161,6 @@ def _residual_rates(hil, profiles) -> list[float]:
     return [abs(hil.residual[p.command_id].roll_rate) for p in profiles]
 
 
-def _rig_logs(hil) -> tuple[list, list]:
-    """The emulated rig's setpoint and playout logs, fetched since the last call only: the child holds its rig's
-    lock while it copies them, and a whole log copied mid-stroke would stall the rig."""
-    hil.setpoint_log += hil.emulator.setpoints(len(hil.setpoint_log))
-    hil.playout_log += hil.emulator.playout(len(hil.playout_log))["log"]
-    return hil.setpoint_log, hil.playout_log
-
-
-def _stalls(hil, profiles, *, since: float) -> list[tuple[float, int]]:
-    """Per profile: (longest arrival gap [s], setpoints later than their due time) of its stroke's setpoints at the
-    emulated rig (the run of setpoints that moved the wings, and the one before it); ``since``: host monotonic time
-    [s] before the goal. The emulated rig stamps arrivals on the host's monotonic clock; the StrokeResults (ROS
-    time) end each stroke's part of its log."""
-    log, playout = _rig_logs(hil)
-    times = [t for t, _, _ in log]  # arrival order
-    to_monotonic = time.monotonic() - time.time()  # the driver's ROS clock is the system clock
-    results = {r.command_id: r for _, r in hil.results}
-    out, begin = [], since
-    for p in profiles:
-        end = _stamp(results[p.command_id]) + to_monotonic
-        runs: list[list[int]] = []  # runs of setpoints that move the wings; the stroke and its return are the longest
-        for k in range(max(bisect.bisect_left(times, begin), 1), bisect.bisect_right(times, end)):
-            if log[k][1:] != log[k - 1][1:]:
-                if runs and runs[-1][-1] == k - 1:
-                    runs[-1].append(k)
-                else:
-                    runs.append([k - 1, k])
-        stroke = max(runs, key=len, default=[])
-        arrivals = [log[k][0] for k in stroke]
-        gap = max((b - a for a, b in zip(arrivals, arrivals[1:])), default=math.inf)
-        late = sum(arrival > due for arrival, due in (playout[k] for k in stroke))
-        out.append((gap, late))
-        begin = end
-    return out
-
-
 def _flew_every_return(hil, profiles, strokes: int) -> None:
     assert len(profiles) == strokes
     results = {r.command_id: r for _, r in hil.results}
@@ -217,6 +170,7 @@ def _flew_every_return(hil, profiles, strokes: int) -> None:
         assert flown.status == "flown" and flown.servo_model == "hardware", flown
         assert math.isfinite(flown.return_roll) and math.isfinite(flown.return_roll_rate), flown
         assert flown.setpoints_clamped == 0 and flown.setpoints_rejected == 0, flown
+        assert flown.timing_ok and flown.max_setpoint_gap == 0.0, flown  # the rig played it itself, on time
         # Issue 22 item 2: the return within the calibration's speed limit (peak joint speed 2 dphi / d), so that
         # the driver slows none of its setpoints.
         for sweep, duration in ((p.sweep_right, p.return_duration_right), (p.sweep_left, p.return_duration_left)):
@@ -227,54 +181,28 @@ def _flew_every_return(hil, profiles, strokes: int) -> None:
     assert abs(wing_right) < 1e-3 and abs(wing_left) < 1e-3, (wing_right, wing_left)
 
 
-def _stalled(stalls: list[tuple[float, int]]) -> int:
-    return sum(gap > STALL or late > 0 for gap, late in stalls)
-
-
-def _not_judged(name: str, stalls: list[tuple[float, int]]) -> None:
-    pytest.skip(f"{name}: the setpoint stream stalled in {_stalled(stalls)} of {len(stalls)} strokes (longest gap "
-                f"[ms], late setpoints: {[(round(g * 1e3, 1), n) for g, n in stalls]}): the machine is too loaded "
-                f"for the rig to fly the controller's cycles")
-
-
 def _fly(hil, name: str, *, target: float, most: int, **goal) -> tuple:
-    """Fly one goal and check that it reached ``target`` [rad] within ``most`` strokes and one more per stalled
-    stroke; its feedback, profiles and residual rates. A goal with more than MAX_STALLED stalled strokes is canceled
-    and the test skipped: the rig did not fly the controller's cycles, so the loop cannot be judged."""
+    """Fly one goal and check that it reached ``target`` [rad] within ``most`` strokes; its feedback, profiles and
+    residual rates."""
     started = time.monotonic()
     first = len(hil.profiles)
     arrived: list = []
-    # Beyond most + MAX_STALLED strokes the goal has failed, or is not judged: the controller stops there.
-    handle = hil.send(feedback=arrived, max_strokes=most + MAX_STALLED, **goal)
+    handle = hil.send(feedback=arrived, max_strokes=most, **goal)
     future = handle.get_result_async()
-    stalls: list = []
     while not future.done():
         assert time.monotonic() - started < GOAL_TIMEOUT, f"no result within {GOAL_TIMEOUT} s"
         hil.executor.spin_once(timeout_sec=0.02)
-        done = {r.command_id for _, r in hil.results}
-        flown = [p for _, p in hil.profiles[first:] if p.command_id in done]
-        if len(flown) > len(stalls):  # between two strokes: the rig's log is read while its wings rest
-            stalls = _stalls(hil, flown, since=started)
-            if _stalled(stalls) > MAX_STALLED:
-                handle.cancel_goal_async()
-                hil.spin_until(future.done, timeout=30.0)
-                _not_judged(name, stalls)
     answer = future.result()
     feedback = [f for _, f in arrived]
     profiles = [p for _, p in hil.profiles[first:]]
-    stalls = _stalls(hil, profiles, since=started)
-    if _stalled(stalls) > MAX_STALLED:
-        _not_judged(name, stalls)
     roll, _, _, _ = hil.roll_now(count=JUDGED_STATES)
     rates = _residual_rates(hil, profiles)
     strokes = "; ".join(f"{f.stroke}: roll {math.degrees(f.roll):+.2f} deg, rate {f.roll_rate:+.4f} rad/s, "
                         f"C* {f.c_star_estimate:.3f}, I* {f.i_star_estimate:.3f}" for f in feedback)
     print(f"\nHIL fly {name}: {answer.result.reason!r} after {answer.result.strokes} strokes in "
           f"{time.monotonic() - started:.1f} s, error on /roll_state {math.degrees(target - roll):+.3f} deg, "
-          f"|rate| after each stroke on /roll_state {[round(r, 4) for r in rates]} rad/s; {_stalled(stalls)} "
-          f"stalled (longest gap [ms], late setpoints: {[(round(g * 1e3, 1), n) for g, n in stalls]}); "
-          f"feedback {strokes}")
-    _reached(hil, answer, feedback, target=target, most=most + _stalled(stalls))
+          f"|rate| after each stroke on /roll_state {[round(r, 4) for r in rates]} rad/s; feedback {strokes}")
+    _reached(hil, answer, feedback, target=target, most=most)
     _flew_every_return(hil, profiles, answer.result.strokes)
     learnt = feedback[-1]
     assert learnt.c_star_estimate == pytest.approx(TRUE_C, rel=0.02), strokes

@@ -1,12 +1,11 @@
 """Hardware in the loop: planner -> driver -> pty -> rig (emulated, or real with ROLLFLAP_HIL_PORT) -> telemetry ->
-/roll_state and /stroke_result.
+/roll_state and /stroke_result, with two CPU-bound processes beside it the whole time (a busy lab PC).
 
-Tolerance: |flown - predicted| <= 0.25 deg + 2 % of |predicted| (10, -20, 30 deg: 0.45, 0.65, 0.85 deg), 1.5-2.8x
-the worst stroke measured under heavy load with rig protocol v2 (docs/measurements.md, "The HIL roll tolerance").
-The emulated rig's physics is the sim's RigSimulator, so the prediction and the rig share one model.
-A stroke whose stream stalled (a gap of more than three stream periods, 6 ms, between the stroke's setpoints, or a
-setpoint later than its due time) did not fly the planned stroke: it is flown again, at most nine times, and
-reported.
+The rig link v3 hands each stroke to the rig, which plays it on its own clock (docs/rig-protocol.md, "Strokes"), so
+the host's timing cannot bend it: every stroke is flown once, under load, and must come out as planned, reported
+``timing_ok`` with no setpoint streamed (gap 0). Nothing is flown again and nothing is skipped for load.
+Tolerance: |flown - predicted| <= 0.25 deg + 2 % of |predicted| (10, -20, 30 deg: 0.45, 0.65, 0.85 deg).
+The emulated rig's physics is the sim's RigSimulator; the prediction is the planner's (its own maps).
 
 Real device: set ROLLFLAP_HIL_PORT (and ROLLFLAP_HIL_BACKEND, default rig; ROLLFLAP_HIL_CALIBRATION, default the
 example file). The real rig must come to rest at the stroke-start pose between trials.
@@ -22,8 +21,9 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
-from rollflap_ros.domain.limits import WING_MAX_SPEED
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
 from rollflap_ros.hardware.calibration import load_calibration
+from rollflap_ros.harness.load import cpu_load
 from rollflap_ros.messages import cycle_profile, stroke_from_msg
 from rollflap_ros.model.params import ModelParams
 from rollflap_ros.model.return_stroke import plan_return, predict
@@ -32,21 +32,11 @@ from support import REPO, installed_executable, wait_for_match
 
 pytestmark = [pytest.mark.hil, pytest.mark.ros]
 ABSOLUTE, RELATIVE = math.radians(0.25), 0.02  # see the module docstring
-# s: a gap in a stroke's setpoint stream of three stream periods: the rig then flies a chord of the planned motion
-# (docs/measurements.md, "Stalled strokes").
-STALL = 0.006
-# The largest tracking error a device that plays every setpoint on time can show [rad]: its servos move in a line
-# from one due setpoint to the next, so a frame is at most the motion (at the rig's speed limit) between two due
-# setpoints from the one due at its instant, plus one frame period. Between two setpoints lies one stream period, or
-# the stroke's largest gap when its stream stalled (up to STALL here: a loaded run measured 0.286 rad against the
-# 0.24 rad a 2-period bound gives). Comparing with the setpoint sent last, as the driver once did, added the 20 ms
-# playout delay's motion: 0.68-1.17 rad.
-PERIOD = 1.0 / 500.0  # the driver's default stream_rate, 500 Hz
-
-
-def tracking_bound(gap: float) -> float:
-    return WING_MAX_SPEED * (max(gap, PERIOD) + PERIOD)
-ATTEMPTS = 10
+# CPU-bound processes beside every test here, and the longest each may live [s].
+LOAD, LOAD_SECONDS = 2, 300.0
+# The largest tracking error of a stroke the rig plays itself [rad]: the telemetry's wing angles against the planned
+# ones at each frame's own instant on the rig's clock; only the wire's micro-radian rounding separates them.
+PLAYED_TRACKING = 1e-5
 REAL_PORT = os.environ.get("ROLLFLAP_HIL_PORT", "")
 VARIANTS = ["emulated", pytest.param("real", marks=pytest.mark.skipif(
     not REAL_PORT, reason="real-device HIL skipped: set ROLLFLAP_HIL_PORT (and ROLLFLAP_HIL_BACKEND, "
@@ -86,6 +76,11 @@ def module_tmp(tmp_path_factory):
 
 @pytest.fixture(params=VARIANTS)
 def hil(request, ros_context, start_process, tmp_path):
+    with cpu_load(processes=LOAD, seconds=LOAD_SECONDS):
+        yield from _hil(request, ros_context, start_process, tmp_path)
+
+
+def _hil(request, ros_context, start_process, tmp_path):
     rig = Rig(request.param, tmp_path)
     planner = start_process([installed_executable("planner_node"), "--ros-args", "-p", "c_star:=1.0",
                              "-p", "stroke_duration:=0.1"], name="planner")
@@ -108,64 +103,34 @@ def hil(request, ros_context, start_process, tmp_path):
 
 
 def fly(rig, driver, command_id: int, roll_deg: float):
-    """One trial: re-centre, command, wait for the result; also the longest setpoint gap the emulated rig saw and how
-    many setpoints came after their due time there (the wings held: the rig's StreamServo counts them)."""
+    """One trial: re-centre, command, wait for the result."""
     rig.recentre(driver)
     n = len(driver.results)
-    counts = rig.emulator.state() if rig.emulator is not None else dict(setpoints=0, late=0)
-    before, late_before = counts["setpoints"], counts["late"]
     driver.commands.publish(RollCommand(id=command_id, roll_angle=math.radians(roll_deg), stroke_duration=0.1))
     assert driver.wait(lambda: len(driver.results) > n, 10.0), driver.process.output()
-    result = driver.results.messages[-1]
-    gap, late = stream_stall(rig, before=before, late_before=late_before) if rig.emulator is not None else (0.0, 0)
-    return result, gap, late
-
-
-def stream_stall(rig, *, before: int, late_before: int) -> tuple[float, int]:
-    """(longest arrival gap [s], setpoints later than their due time) of the stroke the emulated rig flew since it
-    had applied ``before`` setpoints and counted ``late_before`` late ones. The stroke's own setpoints are the first
-    run of moving ones (a down-stroke and its return are one run), and the one before the first: a gap while the
-    wings rest at the start pose changes nothing, a gap in mid-stroke makes the rig fly a chord of the planned
-    motion."""
-    log = rig.emulator.setpoints(before)
-    moving = [k for k in range(1, len(log)) if log[k][1:] != log[k - 1][1:]]
-    stroke = moving[:1]
-    while stroke and stroke[-1] + 1 in moving:  # the first run of moving setpoints: the stroke (then the wings hold)
-        stroke.append(stroke[-1] + 1)
-    arrivals = [log[k][0] for k in ([stroke[0] - 1] + stroke if stroke else [])]
-    gap = max((b - a for a, b in zip(arrivals, arrivals[1:])), default=0.0)
-    return gap, rig.emulator.state()["late"] - late_before
+    return driver.results.messages[-1]
 
 
 def test_flown_roll_matches_the_profiles_prediction(hil):
     rig, driver = hil
-    errors, tracking, refown = [], [], 0
+    errors, tracking = [], []
     for command_id, roll_deg in enumerate((10.0, -20.0, 30.0), start=1):
-        for attempt in range(ATTEMPTS):
-            result, gap, late = fly(rig, driver, command_id * 10 + attempt, roll_deg)
-            if gap <= STALL and not late:
-                break
-            refown += 1
-            print(f"\nHIL: the {roll_deg:+.0f} deg stroke's setpoint stream stalled ({gap * 1e3:.0f} ms gap, "
-                  f"{late} setpoint(s) later than the playout buffer): flown again")
-        assert result.command_id == command_id * 10 + attempt and result.servo_model == "hardware"
+        result = fly(rig, driver, command_id, roll_deg)
+        assert result.command_id == command_id and result.servo_model == "hardware"
+        assert result.status == "flown", result
         assert result.setpoints_clamped == 0 and result.setpoints_rejected == 0
-        # The result tells its timing: the budget is three 2 ms stream periods (not the rig link's 20 ms playout
-        # delay: that absorbs late arrival, not missing samples), and timing_ok is exactly "every gap between the
-        # stroke's setpoints within it".
-        assert float(driver.diag_value("gap_budget_s")) == pytest.approx(0.006), driver.diag()
-        assert result.max_setpoint_gap > 0.0 and result.timing_ok == (result.max_setpoint_gap <= 0.006)
         errors.append(math.degrees(result.flown_roll - result.predicted_roll))
         assert abs(result.flown_roll - result.predicted_roll) <= ABSOLUTE + RELATIVE * abs(result.predicted_roll), \
-            (errors, gap, late)
+            (errors, result)
         assert abs(result.final_roll_rate) < 0.2
         tracking.append(result.max_wing_tracking_error)
-        if rig.emulator is not None:  # a real device's servos lag as they do
-            assert 0.0 < result.max_wing_tracking_error <= tracking_bound(gap), (tracking, gap, tracking_bound(gap))
+        if rig.emulator is not None:  # the rig played the stroke itself, on time, as planned
+            assert result.timing_ok and result.max_setpoint_gap == 0.0, result
+            assert 0.0 <= result.max_wing_tracking_error <= PLAYED_TRACKING, tracking
         assert driver.states.messages[-1].source == "hardware"
-    print(f"\nHIL {rig.variant}: flown - predicted roll [deg] for 10, -20, 30 deg: "
-          + ", ".join(f"{e:+.3f}" for e in errors) + (f" ({refown} stroke(s) flown again)" if refown else "")
-          + "; max wing tracking error [rad]: " + ", ".join(f"{e:.3f}" for e in tracking))
+    print(f"\nHIL {rig.variant} beside {LOAD} CPU-bound processes: flown - predicted roll [deg] for 10, -20, 30 deg: "
+          + ", ".join(f"{e:+.3f}" for e in errors) + "; max wing tracking error [rad]: "
+          + ", ".join(f"{e:.2e}" for e in tracking))
 
 
 finite_or_not = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e6, 1e6),
@@ -177,8 +142,7 @@ def test_a_cycles_rolls_are_read_at_the_down_strokes_and_the_returns_ends(hil):
     ``final_roll_rate`` at the down-stroke's end, while the return already flies, and the return's at its own end,
     as the sim does. Truth: the model's prediction at the emulated rig's own C* (1), from rest (``predict`` for the
     down-stroke, ``plan_return`` from the rate it leaves); the roll tolerances are this module's, the rates' 0.05
-    rad/s + 5 %. Read 30 ms later, the down-stroke's roll would include 30 ms of the return (about 0.03 rad here).
-    A stalled stream is flown again, as in the test above."""
+    rad/s + 5 %. Read 30 ms later, the down-stroke's roll would include 30 ms of the return (about 0.03 rad here)."""
     rig, driver = hil
     if rig.emulator is None:
         pytest.skip("the emulated rig's model is known; a real rig's is not")
@@ -191,26 +155,17 @@ def test_a_cycles_rolls_are_read_at_the_down_strokes_and_the_returns_ends(hil):
     assert back.feasible and abs(rate_d) > 0.3, (back, rate_d)  # the down-stroke leaves a rate the return arrests
     down.predicted_roll = down.requested_roll = roll_d
     down.predicted_roll_rate = rate_d
-    flown, refown = None, 0
-    for attempt in range(ATTEMPTS):
-        rig.recentre(driver)
-        counts = rig.emulator.state()
-        before, late_before = counts["setpoints"], counts["late"]
-        command_id = 500 + attempt
-        driver.profiles.publish(cycle_profile(down, return_plan=back, command_id=command_id))
-        flown = driver.result_for(command_id, 10.0)
-        assert flown is not None, driver.process.output()
-        gap, late = stream_stall(rig, before=before, late_before=late_before)
-        if gap <= STALL and not late:
-            break
-        refown += 1
+    rig.recentre(driver)
+    driver.profiles.publish(cycle_profile(down, return_plan=back, command_id=500))
+    flown = driver.result_for(500, 10.0)
+    assert flown is not None, driver.process.output()
     assert flown.status == "flown" and flown.setpoints_clamped == 0, flown
+    assert flown.timing_ok and flown.max_setpoint_gap == 0.0, flown  # the rig played the stroke and its return
     rows = [("down roll", flown.flown_roll, roll_d, ABSOLUTE + RELATIVE * abs(roll_d)),
             ("down end rate", flown.final_roll_rate, rate_d, 0.05 + 0.05 * abs(rate_d)),
             ("return roll", flown.return_roll, back.predicted_roll, ABSOLUTE + RELATIVE * abs(back.predicted_roll)),
             ("return end rate", flown.return_roll_rate, back.predicted_roll_rate, 0.05)]
-    print("\nHIL cycle (flown, predicted): " + ", ".join(f"{name} {a:+.4f}, {b:+.4f}" for name, a, b, _ in rows)
-          + (f" ({refown} flown again after a stall)" if refown else ""))
+    print("\nHIL cycle (flown, predicted): " + ", ".join(f"{name} {a:+.4f}, {b:+.4f}" for name, a, b, _ in rows))
     for name, measured, predicted, tolerance in rows:
         assert abs(measured - predicted) <= tolerance, (name, measured, predicted, rows)
 
@@ -242,4 +197,13 @@ def test_no_command_of_any_kind_makes_a_setpoint_leave_the_limits(hil):
         values = [entry[index] for entry in log]
         assert all(math.isfinite(v) for v in values)
         assert min(values) >= joint.min_angle - 1e-6 and max(values) <= joint.max_angle + 1e-6
+    # The strokes the rig played itself (the valid profiles among them): inside the limits, within the speed limit.
+    _, strokes = rig.emulator.played()
+    for frame in strokes:
+        stroke = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                        peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
+        back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
+                             duration_right=frame.return_right, duration_left=frame.return_left)
+                if frame.has_return else None)
+        assert not cal.limiter().outside(**vars(motion_bounds(stroke=stroke, return_stroke=back))), frame
     assert driver.process.proc.poll() is None
