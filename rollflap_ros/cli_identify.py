@@ -206,6 +206,26 @@ def read_recordings(*, paths: Sequence[str], topic: str = "roll_state") -> tuple
     return recordings, used
 
 
+def stroke_timing(*, paths: Sequence[str], topic: str = "roll_state") -> tuple[int, int]:
+    """(strokes recorded, strokes not ``timing_ok``) over the StrokeResults beside the RollState ``topic`` in the MCAP
+    files: ``stroke_result`` in its namespace (a full name's sibling; for a last part, any topic ending in
+    ``/stroke_result``, if only one does). A result without the field (recorded before it) counts as recorded, not as
+    late; (0, 0) where none was recorded."""
+    sibling = topic.rsplit("/", 1)[0] + "/stroke_result" if topic.startswith("/") else "/stroke_result"
+    results = late = 0
+    for path in _mcap_files(paths):
+        available = _topics(path)
+        if available is None:
+            available = {m.topic: getattr(m, "type_name", "") for m in _read_messages(path, None)}
+        names = [t for t in available if (t == sibling if topic.startswith("/") else t.endswith(sibling))]
+        if len(names) != 1:
+            continue
+        for rec in _read_messages(path, names):
+            results += 1
+            late += getattr(rec.msg, "timing_ok", None) is False
+    return results, late
+
+
 # ----------------------------------------------------------------------------------------------------- identify
 
 def _clipped(value: float, bounds: tuple[float, float]) -> float:
@@ -277,6 +297,12 @@ def run_identify(args: argparse.Namespace) -> int:
     record = result.to_record()
     record["files"] = files
     record["topic"] = args.topic
+    record["strokes_recorded"], record["strokes_not_timing_ok"] = stroke_timing(paths=args.paths, topic=args.topic)
+    if record["strokes_not_timing_ok"]:
+        record["notes"].append(
+            f"{record['strokes_not_timing_ok']} of {record['strokes_recorded']} recorded strokes were not timing_ok "
+            "(their setpoints went out late: the wings did not fly the planned stroke); they stay in the fit, which "
+            "is made from the measured wings and roll, not from the plan")
     if args.reference_duration is None:
         record["notes"].append(f"stroke_duration {result.reference_duration:g} s is the strokes' median duration "
                                "(give --reference-duration to set it)")

@@ -298,3 +298,38 @@ def test_write_params_never_writes_through_a_link(tmp_path, capsys, truth, targe
         status, out, err = _run(capsys, ["identify", str(path), "--write-params", str(link), *extra])
         assert status == 2 and "is a symbolic link; refusing to write through or replace it" in err
     assert (target.read_text() == "precious") if target_exists else not target.exists()
+
+
+def test_identify_says_how_many_recorded_strokes_were_not_timing_ok(tmp_path, capsys, truth):
+    """Issue 21 item 3: the StrokeResults recorded beside /roll_state are counted, and the late ones named in a note
+    (they stay in the fit: it is made from the measured wings and roll)."""
+    from mcap_ros2.writer import Writer
+
+    rec = measured(truth, seed=33, rate=False)
+    path = tmp_path / "rig.mcap"
+    write_mcap(path, rec)
+    with_results = tmp_path / "with_results.mcap"
+    with open(with_results, "wb") as stream:  # the same samples, and three results, one of them late
+        writer = Writer(stream)
+        schema = writer.register_msgdef("rollflap_ros/msg/RollState", roll_state_schema())
+        results = writer.register_msgdef("rollflap_ros/msg/StrokeResult", "uint32 command_id\nbool timing_ok\n")
+        epoch = 1_700_000_000 * 10**9
+        for k in range(rec.t.size):
+            ns = epoch + int(round(rec.t[k] * 1e9))
+            writer.write_message("/roll_state", schema, {
+                "header": {"stamp": {"sec": ns // 10**9, "nanosec": ns % 10**9}, "frame_id": "base_link"},
+                "roll": float(rec.roll[k]), "roll_rate": float(rec.roll_rate[k]),
+                "wing_right": float(rec.wing_right[k]), "wing_left": float(rec.wing_left[k]),
+                "source": "hardware"}, log_time=ns + 300_000, sequence=k)
+        for k, on_time in enumerate((True, False, True)):
+            writer.write_message("/stroke_result", results, {"command_id": k, "timing_ok": on_time},
+                                 log_time=epoch + k * 10**9, sequence=k)
+        writer.finish()
+    status, out, _ = _run(capsys, ["identify", str(with_results), "--json"])
+    record = json.loads(out)
+    assert status == 0 and record["strokes_recorded"] == 3 and record["strokes_not_timing_ok"] == 1
+    assert any("1 of 3 recorded strokes were not timing_ok" in note for note in record["notes"])
+    status, out, _ = _run(capsys, ["identify", str(path), "--json"])  # none recorded: said as 0, no note
+    record = json.loads(out)
+    assert record["strokes_recorded"] == 0 and record["strokes_not_timing_ok"] == 0
+    assert not any("timing_ok" in note for note in record["notes"])

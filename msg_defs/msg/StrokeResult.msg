@@ -52,11 +52,12 @@ uint32 setpoints_rate_limited
 float64 return_roll
 float64 return_roll_rate
 
-# Whether the stroke was played on time: the rig played it on its own clock (the sim), or every setpoint of it
+# Whether the stroke was played on time: the rig played it on its own clock as planned (the sim; a rig on rig link v3,
+# which reports its start and ends on its clock), or every setpoint of it
 # (down-stroke and return) went out within the driver's gap budget after the one before (three stream periods, 6 ms
 # at the default 500 Hz, on every backend; its /diagnostics say gap_budget_s). false: the host's stream stalled and the servos were sent a bent stroke; the roll
 # fields say what that bent stroke did. false also when the stroke never started.
 bool timing_ok
 # Largest gap between two consecutive setpoints the host sent for this stroke [s], first to last (its return
-# included); 0 where the rig played it on its own clock (the sim); NaN when the stroke never started.
+# included); 0 where the rig played it on its own clock (the sim, a rig on link v3); NaN when the stroke never started.
 float64 max_setpoint_gap
