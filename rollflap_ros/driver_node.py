@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from typing import Callable
 
@@ -168,6 +169,7 @@ class DriverNode(LifecycleNode):
         self._roll_state = self._joint_states = self._results = self._diagnostics = None
         self._counts = dict(strokes_flown=0, strokes_interrupted=0, profiles_refused=0, profiles_without_stroke=0,
                             malformed_wing_commands=0)
+        self._counts_lock = threading.Lock()  # counted from the executor's thread and the stream thread
         self._exiting = False
         self._finalized = False
         self.create_service(Trigger, "~/estop", self._on_estop)
@@ -270,12 +272,18 @@ class DriverNode(LifecycleNode):
         self._owned_publishers = []
         self._roll_state = self._joint_states = self._results = self._diagnostics = None
 
+    def _count(self, key: str) -> None:
+        with self._counts_lock:
+            self._counts[key] += 1
+
     def _stop_stream(self) -> None:
         """Stop the stream thread and wait for it (the blocking park and the close come after, in this thread)."""
-        if self._stream is not None:
-            if not self._stream.stop(timeout=2.0):
-                self.get_logger().error("the stream thread did not stop within 2 s")
-            self._stream = None
+        stream, self._stream = self._stream, None
+        if stream is not None and not stream.stop(timeout=2.0):
+            # A tick stuck in the backend (a handshake's waits): wait for it to let go before the port is used here.
+            self.get_logger().error("the stream thread did not stop within 2 s; waiting for its tick")
+            if stream.lock.acquire(timeout=5.0):
+                stream.lock.release()
 
     # --- exit (SIGINT / SIGTERM through node_main)
     def begin_exit(self) -> Callable[[], bool]:
@@ -322,7 +330,7 @@ class DriverNode(LifecycleNode):
             self._refuse(msg, f"invalid profile: {error}")
             return
         if ticket is None:
-            self._counts["profiles_without_stroke"] += 1
+            self._count("profiles_without_stroke")
             self.get_logger().info(f"profile {msg.command_id} has no stroke to fly ({msg.reason})",
                                    throttle_duration_sec=1.0)
             return
@@ -332,7 +340,7 @@ class DriverNode(LifecycleNode):
             self._refuse(msg, ESTOP_REFUSAL if estopped else "driver not active")
 
     def _refuse(self, msg: DownstrokeProfile, reason: str) -> None:
-        self._counts["profiles_refused"] += 1
+        self._count("profiles_refused")
         self.get_logger().warning(f"profile {msg.command_id} refused: {reason}", throttle_duration_sec=1.0)
         if self._results is None:
             return  # unconfigured: no publisher (counted, and reported in /diagnostics once configured)
@@ -344,7 +352,7 @@ class DriverNode(LifecycleNode):
             return
         names, positions = list(msg.name), list(msg.position)
         if len(positions) != len(names) or not all(name in names for name in WING_JOINTS):
-            self._counts["malformed_wing_commands"] += 1
+            self._count("malformed_wing_commands")
             self.get_logger().warning(f"wing_commands needs one position for each of {WING_JOINTS}, got names "
                                       f"{names[:4]} and {len(positions)} positions", throttle_duration_sec=1.0)
             return
@@ -409,7 +417,7 @@ class DriverNode(LifecycleNode):
         for outcome in outcomes:
             key = {FLOWN: "strokes_flown", INTERRUPTED: "strokes_interrupted", REFUSED: "profiles_refused"}
             if outcome.status in key:
-                self._counts[key[outcome.status]] += 1
+                self._count(key[outcome.status])
             if outcome.status != FLOWN:
                 self.get_logger().warning(f"stroke {outcome.ticket.command_id} {outcome.status}: {outcome.reason}",
                                           throttle_duration_sec=1.0)
@@ -429,13 +437,15 @@ class DriverNode(LifecycleNode):
         streamer, stream = self._streamer, self._stream
         if streamer is None or stream is None:
             return
+        publishers = self._profile_publishers()  # a graph query: not under the stream's lock
         with stream.lock:
-            status = self._diagnostic_status(streamer, stream)
+            status = self._diagnostic_status(streamer, stream, profile_publishers=publishers)
         msg = DiagnosticArray(status=[status])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics.publish(msg)
 
-    def _diagnostic_status(self, streamer: SetpointStreamer, thread: StreamThread) -> DiagnosticStatus:
+    def _diagnostic_status(self, streamer: SetpointStreamer, thread: StreamThread, *,
+                           profile_publishers: int) -> DiagnosticStatus:
         backend = streamer.backend
         stats = backend.stats()
         stream = streamer.take_stats(now=time.monotonic())
@@ -453,7 +463,8 @@ class DriverNode(LifecycleNode):
                                                                                                "streaming")
         else:
             level, message = DiagnosticStatus.OK, "parking" if streamer.parking else "connected, inactive"
-        counts = dict(self._counts)
+        with self._counts_lock:
+            counts = dict(self._counts)
         malformed = counts.pop("malformed_wing_commands")
         values = {**{k: getattr(stats, k) for k in stats.__dataclass_fields__},
                   "achieved_rate_hz": f"{stream.achieved_rate_hz:.1f}",
@@ -476,7 +487,7 @@ class DriverNode(LifecycleNode):
                   "strokes_played_by": "device" if backend.plays_strokes else "host stream",
                   # Publishers of downstroke_profile matched to this driver (a planner, a test client): 0 means no
                   # profile can arrive.
-                  "profile_publishers": self._profile_publishers(),
+                  "profile_publishers": profile_publishers,
                   # As the sim counts them: streamed pairs with a NaN/inf angle, and wing_commands messages without a
                   # position for each wing joint.
                   "setpoints_rejected": streamer.inputs_rejected + malformed,

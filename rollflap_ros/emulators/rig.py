@@ -298,8 +298,12 @@ class RigEmulator(PtyDevice):
                 self._last_feed_step = self.steps
             elif isinstance(message, riglink.Setpoint):
                 self._setpoint(message, frame.seq, now)
-            elif isinstance(message, riglink.StrokeFrame) and self.session_version >= 3:
-                self._stroke_frame(message, frame.seq, now)
+            elif isinstance(message, (riglink.StrokeFrame, riglink.StrokeStop)) and \
+                    (self.session_version >= 3 or (self.session_version == 0 and frame.version >= 3)):
+                if isinstance(message, riglink.StrokeFrame):
+                    self._stroke_frame(message, frame.seq, now)
+                else:
+                    self._stroke_stop(message)
             else:  # a device-to-host type, or a STROKE in a v2 session
                 self._send(riglink.ErrorReply(code=ErrorCode.UNKNOWN_TYPE, ref_seq=frame.seq))
 
@@ -337,8 +341,10 @@ class RigEmulator(PtyDevice):
             code = ErrorCode.ESTOPPED if self.status & Status.ESTOPPED else ErrorCode.NOT_ARMED
             self._send(riglink.ErrorReply(code=code, ref_seq=seq))
             return
-        if self._stroke is not None:  # the host takes the wings back: the stroke ends where the wings are
-            self._end_stroke(StrokeEventKind.ABORTED, StrokeRefusal.HOST_STREAM)
+        if self._stroke is not None:  # the device owns the wings until the stroke ends: ignored, the stroke goes on
+            self._last_feed_step = self.steps
+            self._send(riglink.ErrorReply(code=ErrorCode.BUSY, ref_seq=seq))
+            return
         if self._handed_back:
             self._handed_back = False
             self.resumes[len(self.setpoint_log)] = (self.wings[0], self.wings[1])
@@ -384,6 +390,14 @@ class RigEmulator(PtyDevice):
             return
         self.stroke_log.append((now, seq, frame, clock))
         self._stroke = stroke
+
+    def _stroke_stop(self, stop: riglink.StrokeStop) -> None:
+        """STROKE_STOP (v3): end the stroke now, the wings held where they are; answered even if none plays."""
+        self._last_feed_step = self.steps
+        if self._stroke is not None and self._stroke.frame.stroke_id == stop.stroke_id:
+            self._end_stroke(StrokeEventKind.ABORTED, StrokeRefusal.HOST_STOP)
+        else:
+            self._event(stop.stroke_id, StrokeEventKind.ABORTED, StrokeRefusal.HOST_STOP, self.steps * self.dt)
 
     def _event(self, stroke_id: int, kind: StrokeEventKind, code: StrokeRefusal, t: float) -> None:
         event = riglink.StrokeEvent(stroke_id=stroke_id, kind=kind, code=code, device_time_us=round(t * 1e6))

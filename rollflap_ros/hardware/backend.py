@@ -306,10 +306,14 @@ class ServoBackend(abc.ABC):
         """Whether the device plays whole strokes on its own clock (the rig link v3); False: strokes are streamed."""
         return False
 
-    def send_stroke(self, *, stroke: object, return_stroke: object | None, start: float) -> int | None:
-        """Hand a whole stroke to a device that plays strokes (see :attr:`plays_strokes`); returns its id, or None
-        if not sent (always None here: this device is streamed)."""
+    def send_stroke(self, *, stroke: object, return_stroke: object | None, start: float) -> tuple[int, float] | None:
+        """Hand a whole stroke to a device that plays strokes (see :attr:`plays_strokes`); returns its id and its
+        start on the device's clock [s], or None if not sent (always None here: this device is streamed)."""
         return None
+
+    def stop_stroke(self, *, stroke_id: int) -> bool:
+        """Ask a device that plays strokes to end one now, the wings held (False here: nothing to stop)."""
+        return False
 
     def take_stroke_events(self) -> tuple:
         """The device's reports of the strokes it plays, since the last call (none here)."""

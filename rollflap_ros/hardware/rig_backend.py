@@ -123,7 +123,7 @@ class RigBackend(ServoBackend):
         return self.session_version >= 3 and all(
             joint.neutral == 0 and joint.scale == 1e6 and joint.direction == 1 for joint in self.calibration.joints)
 
-    def send_stroke(self, *, stroke: Any, return_stroke: Any | None, start: float) -> int | None:
+    def send_stroke(self, *, stroke: Any, return_stroke: Any | None, start: float) -> tuple[int, float] | None:
         """Hand one stroke (and its planned return) to the device, to start at host time ``start`` [s].
 
         Parameters
@@ -139,16 +139,19 @@ class RigBackend(ServoBackend):
 
         Returns
         -------
-        int or None
-            The stroke's id, which the device's events carry; None if it was not sent (the device does not play
-            strokes, the link is down or the e-stop is latched).
+        tuple of (int, float) or None
+            The stroke's id, which the device's events carry, and its start on the device's clock [s] as sent; None
+            if it was not sent (the device does not play strokes, the link is down, the e-stop is latched, or the
+            device's clock is beyond what a STROKE can carry).
         """
         if not self.plays_strokes or self.estopped:
             return None
         stroke_id = self._stroke_seq
-        device_start = start - self._device_clock.offset
+        start_us = round((start - self._device_clock.offset) * 1e6)
+        if not 0 <= start_us < 2**63:  # a device clock no stroke can be given on (a broken or hostile stamp)
+            return None
         frame = riglink.StrokeFrame(
-            stroke_id=stroke_id, start_us=max(0, round(device_start * 1e6)), profile=stroke.profile,
+            stroke_id=stroke_id, start_us=start_us, profile=stroke.profile,
             duration=stroke.duration, sweep_right=stroke.sweep_right, sweep_left=stroke.sweep_left,
             peak_right=stroke.peak_right, peak_left=stroke.peak_left,
             return_right=return_stroke.duration_right if return_stroke is not None else 0.0,
@@ -156,7 +159,14 @@ class RigBackend(ServoBackend):
         if not self._send(self._frame(frame)):
             return None
         self._stroke_seq = (self._stroke_seq + 1) & 0xFFFF
-        return stroke_id
+        return stroke_id, start_us * 1e-6
+
+    def stop_stroke(self, *, stroke_id: int) -> bool:
+        """Ask the device to end stroke ``stroke_id`` now, the wings held where they are (STROKE_STOP); it answers with
+        an ABORTED (or REFUSED) event stamped with the instant from which they are held. False if not sent."""
+        if not self.plays_strokes:
+            return False
+        return self._send(self._frame(riglink.StrokeStop(stroke_id=stroke_id)))
 
     def take_stroke_events(self) -> tuple[DeviceStrokeEvent, ...]:
         """The device's stroke events received since the last call, oldest first."""

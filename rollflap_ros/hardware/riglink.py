@@ -50,6 +50,7 @@ __all__ = [
     "StrokeRefusal",
     "StrokeEvent",
     "StrokeFrame",
+    "StrokeStop",
     "Telemetry",
     "decode_message",
     "host_time_us",
@@ -86,6 +87,7 @@ class MsgType(enum.IntEnum):
     ERROR = 0x07
     STROKE = 0x08
     STROKE_EVENT = 0x09
+    STROKE_STOP = 0x0A
 
 
 class Role(enum.IntEnum):
@@ -110,6 +112,7 @@ class ErrorCode(enum.IntEnum):
     BAD_LENGTH = 3
     NOT_ARMED = 4
     ESTOPPED = 5
+    BUSY = 6  # SETPOINT while a stroke is scheduled or playing (v3): ignored, the stroke goes on
 
 
 class StrokeEventKind(enum.IntEnum):
@@ -136,7 +139,7 @@ class StrokeRefusal(enum.IntEnum):
     NEW_SESSION = 8   # a HELLO started a new session
     TOO_EARLY = 9     # its start is more than MAX_STROKE_LEAD ahead of the device's clock
     NOT_AT_START = 10  # the wings were not at the stroke-start pose at its start instant
-    HOST_STREAM = 11  # a SETPOINT came: the host took the wings back (it cut the stroke)
+    HOST_STOP = 11    # a STROKE_STOP came: the wings are held where they were at the event's instant
 
 
 def _urad(value: float, what: str) -> int:
@@ -402,6 +405,24 @@ class StrokeFrame:
 
 
 @dataclass(frozen=True)
+class StrokeStop:
+    """Ends the stroke ``stroke_id`` now (v3): the device holds the wings where they are and answers with a
+    STROKE_EVENT ABORTED (REFUSED if it had not started) of code HOST_STOP, stamped with the instant from which they
+    are held; a stop for a stroke that is not scheduled or playing is answered the same way (the wings are held)."""
+
+    stroke_id: int
+    TYPE: ClassVar[MsgType] = MsgType.STROKE_STOP
+    _FMT: ClassVar[struct.Struct] = struct.Struct("<H")
+
+    def pack(self) -> bytes:
+        return self._FMT.pack(self.stroke_id & 0xFFFF)
+
+    @classmethod
+    def unpack(cls, payload: bytes) -> "StrokeStop":
+        return cls(*cls._FMT.unpack(payload))
+
+
+@dataclass(frozen=True)
 class StrokeEvent:
     """What a v3 device did with a stroke, and when on its own clock.
 
@@ -412,7 +433,8 @@ class StrokeEvent:
     kind
         :class:`StrokeEventKind`.
     code
-        :class:`StrokeRefusal` for REFUSED and ABORTED, else NONE.
+        :class:`StrokeRefusal` for REFUSED and ABORTED, else NONE; a code this host does not know is kept as its
+        int (a newer firmware's reason is still an answer).
     device_time_us
         Device clock [us] of the event: the stroke's actual start, the down-stroke's or the return's end, the cut, or
         the refusal.
@@ -420,7 +442,7 @@ class StrokeEvent:
 
     stroke_id: int
     kind: StrokeEventKind
-    code: StrokeRefusal
+    code: StrokeRefusal | int
     device_time_us: int
     TYPE: ClassVar[MsgType] = MsgType.STROKE_EVENT
     _FMT: ClassVar[struct.Struct] = struct.Struct("<HBBQ")
@@ -431,12 +453,13 @@ class StrokeEvent:
     @classmethod
     def unpack(cls, payload: bytes) -> "StrokeEvent":
         sid, kind, code, t_us = cls._FMT.unpack(payload)
-        return cls(sid, StrokeEventKind(kind), StrokeRefusal(code), t_us)
+        known = code in StrokeRefusal._value2member_map_
+        return cls(sid, StrokeEventKind(kind), StrokeRefusal(code) if known else code, t_us)
 
 
-Message = Union[Hello, Setpoint, Telemetry, Heartbeat, Estop, Ack, ErrorReply, StrokeFrame, StrokeEvent]
+Message = Union[Hello, Setpoint, Telemetry, Heartbeat, Estop, Ack, ErrorReply, StrokeFrame, StrokeEvent, StrokeStop]
 _BY_TYPE = {cls.TYPE: cls for cls in (Hello, Setpoint, Telemetry, Heartbeat, Estop, Ack, ErrorReply, StrokeFrame,
-                                      StrokeEvent)}
+                                      StrokeEvent, StrokeStop)}
 
 
 def frame_size(message_type: MsgType) -> int:

@@ -51,11 +51,14 @@ until the device reports its end, and then holds where the plan leaves the wings
 rolls are read at the instants the device reports, on the device's clock (each telemetry frame's own stamp), its
 tracking error is each frame's measured wings against the planned ones at the frame's instant in the stroke, its
 ``max_setpoint_gap`` is 0 and ``timing_ok`` says the device reported its start and ends at their planned offsets
-(within :data:`DEVICE_TIMING_TOLERANCE`). A stroke the device refuses (it came after its start instant, ...) is
-REFUSED with the device's reason; one it cuts (its watchdog, ...) INTERRUPTED; a cut from here (e-stop, deactivate)
-reaches the device as its ESTOP or as the next setpoint, which takes the wings back from where they are (the
-limiter restarted from the measured wings). A stroke beyond the limits is streamed as on every backend, so the
-limiter clamps or slows its setpoints and counts them.
+(within :data:`DEVICE_TIMING_TOLERANCE`; a report that does not fit the plan cuts the stroke). The wings are handed
+back only from a telemetry frame stamped at or after the instant the device holds them (its end, or its answer to a
+cut), from whose measured wings the limiter restarts; until then nothing is sent. A cut from here (deactivate,
+close, an end not reported in time) is a STROKE_STOP, an e-stop the backend's ESTOP; its outcome comes with the
+device's answer: INTERRUPTED (rolls up to the hold) if the device had reported the start, else REFUSED. A stroke the
+device refuses by itself (it came after its start instant, ...) is REFUSED with the device's reason, one it cuts (its
+watchdog, ...) INTERRUPTED. A stroke beyond the limits is streamed as on every backend, so the limiter clamps or
+slows its setpoints and counts them.
 
 Counting (:class:`~rollflap_ros.domain.limits.SetpointLimiter`, per pair): a streamed pair counts once, when it
 arrives (:meth:`stream`: rejected or clamped, as the sim's check counts it), and at most once as rate-limited, at
@@ -102,6 +105,12 @@ DEVICE_TIMING_TOLERANCE = 1e-3
 # How long after its planned end [s] a stroke the device plays may go without its end reported before it is taken
 # as cut (a lost STROKE_EVENT, a device that hung).
 DEVICE_REPORT_TIMEOUT = 1.0
+# How long [s] the host waits for the device's answer to a STROKE_STOP before it sends it again, and how many it sends
+# before it gives up (the wings then restart from the last measured position).
+STOP_TIMEOUT, STOP_TRIES = 0.2, 3
+# How long [s] after the device's end (or stop) instant the host waits for a telemetry frame of that instant or
+# later, to restart the limiter from where the wings are held.
+HANDBACK_FRAME_TIMEOUT = 0.5
 # What the device's refusal and abort codes mean, for the results' reasons.
 _DEVICE_WHY = {
     riglink.StrokeRefusal.LATE: "it reached the device after its start instant",
@@ -114,7 +123,7 @@ _DEVICE_WHY = {
     riglink.StrokeRefusal.NEW_SESSION: "a new handshake started a new device session",
     riglink.StrokeRefusal.TOO_EARLY: "its start was more than the device's 1 s ahead of its clock",
     riglink.StrokeRefusal.NOT_AT_START: "the wings were not at the stroke-start pose at its start",
-    riglink.StrokeRefusal.HOST_STREAM: "the host took the wings back",
+    riglink.StrokeRefusal.HOST_STOP: "the host stopped it",
 }
 
 
@@ -209,13 +218,20 @@ class _Book:
     due: float = math.inf
     end_counts: tuple[int, int, int] | None = None
     closed: bool = field(default=False)
-    # Played by the device (rig link v3): its stroke id, and its instants on the device clock [s] as reported (NaN
-    # until then); ``deadline`` [s, host clock] by which its end must be reported.
+    # Played by the device (rig link v3): its stroke id, the start sent and its instants as reported, on the device
+    # clock [s] (NaN until then); ``deadline`` [s, host clock] by which its end (or, once cut, the answer to the stop)
+    # must come; ``cut_reason``: why the host or the device cut it (None while it plays as planned); ``held_from``
+    # [s, device clock]: from when the device holds the wings (its end, or its cut), once reported; ``stops`` sent.
     device_id: int | None = None
+    device_requested: float = math.nan
     device_start: float = math.nan
     device_end: float = math.nan
     device_return_end: float = math.nan
     deadline: float = math.inf
+    cut_reason: str | None = None
+    held_from: float = math.nan
+    frame_deadline: float = math.inf
+    stops: int = 0
 
     def device_instants(self) -> tuple[float, float, float]:
         """(start, down-stroke end, return end) on the device clock [s]: the reported ones, NaN where not reported."""
@@ -292,6 +308,7 @@ class SetpointStreamer:
         # the device was playing at the instant the frame describes.
         self._sent: deque[tuple[float, float, float, tuple[_Book, ...]]] = deque(maxlen=_SENT_KEPT)
         self._history: deque[Telemetry] = deque(maxlen=_HISTORY_FRAMES)  # what the open strokes are read from
+        self._history_session = backend.session  # the device session the kept frames are of
         # What the limiter counted for streamed pairs (rejected, clamped, rate-limited): left out of every stroke's.
         self._stream_counts = [0, 0, 0]
         self._stream_rate_counted = False  # the held streamed pair has counted as rate-limited once already
@@ -403,6 +420,9 @@ class SetpointStreamer:
         if safe_pose:
             self._park_blocking(timeout=timeout, sleep=sleep)
         self._parking = False
+        flying, self._flying = self._flying, None
+        if flying is not None:  # a stroke the device was told to stop and that did not answer (in time, or at all)
+            self._cut.append(self._device_cut_outcome(flying, same_session=flying.session == self.backend.session))
         outcomes += tuple(self._cut) + self._release(self._pending)
         self._cut, self._pending = [], []
         self.backend.close()
@@ -410,7 +430,17 @@ class SetpointStreamer:
 
     def _park_blocking(self, *, timeout: float, sleep: Callable[[float], None]) -> None:
         backend = self.backend
-        for _ in range(max(1, math.ceil(timeout / self._period))):
+        steps = max(1, math.ceil(timeout / self._period))
+        while self._flying is not None and self._flying.device_id is not None and steps > 0:
+            # A stroke the device plays was stopped: the wings are parked from where the device holds them.
+            steps -= 1
+            sleep(self._period)
+            now = self._clock()
+            self._poll(now=now)
+            self._device_events(now=now)
+            self._check_continuity(now=now)
+            self._settle_device(now=now)
+        for _ in range(steps):
             if backend.at_safe_pose() or not self.can_move:
                 return
             backend.step_to_safe_pose(dt=self._period, speed=self._safe_pose_speed(self._park_speed_now))
@@ -454,12 +484,11 @@ class SetpointStreamer:
         if math.isnan(dt):
             dt = self._period
         backend = self.backend
-        backend.poll()
-        frames = backend.take_telemetry()
-        self._remember(frames, now=now)
+        frames = self._poll(now=now)
         self._track_error(frames)
         device_events = self._device_events(now=now)
         self._check_continuity(now=now)
+        self._settle_device(now=now)
         sent, events = None, ()
         if self.can_move and (self._active or self._parking):
             sent, events = self._stream(now=now, dt=max(dt, _MIN_DT))
@@ -468,6 +497,19 @@ class SetpointStreamer:
         self._cut = []
         return TickReport(sent=sent, events=events, results=results, telemetry=backend.read_telemetry(),
                           frames=frames)
+
+    def _poll(self, *, now: float) -> tuple[Telemetry, ...]:
+        """Poll the device and keep the frames that arrived (:meth:`_remember`); returns them."""
+        backend = self.backend
+        backend.poll()
+        frames = backend.take_telemetry()
+        if backend.session != self._history_session:
+            # A new device session: the device's clock may have restarted, so no older frame may be read by its
+            # stamp against this session's instants (and no stroke spans two sessions: those are cut).
+            self._history.clear()
+            self._history_session = backend.session
+        self._remember(frames, now=now)
+        return frames
 
     def _remember(self, frames: tuple[Telemetry, ...], *, now: float) -> None:
         """Keep the frames the open strokes may still be read from: since a margin before the oldest one's start."""
@@ -480,8 +522,10 @@ class SetpointStreamer:
 
     def _stream(self, *, now: float, dt: float) -> tuple[LimitedSetpoint | None, tuple[StrokeEvent, ...]]:
         backend = self.backend
-        if self._active and self._player.phase is Phase.DEVICE:
-            return None, ()  # the device plays the stroke: nothing to send until it reports its end
+        if self._flying is not None and self._flying.device_id is not None:
+            # The device plays the stroke, or has not handed the wings back yet (its end's or its stop's frame has not
+            # come): nothing to send, whatever the state (a setpoint now would start from where the wings are not).
+            return None, ()
         if self._active:
             setpoint, events = self._player.setpoint(now=now, position=backend.limiter.last)
         else:
@@ -532,71 +576,129 @@ class SetpointStreamer:
         if backend.limiter.outside(low=bounds.low, high=bounds.high, speed=bounds.speed):
             return False
         start = now + self.stroke_lead
-        stroke_id = backend.send_stroke(stroke=ticket.stroke, return_stroke=ticket.return_stroke, start=start)
-        if stroke_id is None:
+        sent = backend.send_stroke(stroke=ticket.stroke, return_stroke=ticket.return_stroke, start=start)
+        if sent is None:
             return False
         book = self._flying
-        book.device_id, book.started = stroke_id, start
+        (book.device_id, book.device_requested), book.started = sent, start
         total = ticket.stroke.duration + (ticket.return_stroke.duration if ticket.return_stroke is not None else 0.0)
         book.deadline = start + total + self._result_delay + DEVICE_REPORT_TIMEOUT
+        arrival = self._arrivals.pop(id(ticket), None)
+        if arrival is not None:
+            self._latencies.append(self._clock() - arrival)
         self._player.hand_over()
         return True
 
     def _device_events(self, *, now: float) -> tuple[StrokeEvent, ...]:
-        """Book what the device reported of the stroke it plays; the player's events they stand for."""
+        """Book what the device reported of the stroke it plays (each instant checked against the plan: a report
+        that does not fit it cuts the stroke); the player's events they stand for."""
         out: list[StrokeEvent] = []
+        kinds = riglink.StrokeEventKind
         for event in self.backend.take_stroke_events():
             book = self._flying
             if book is None or book.device_id != event.stroke_id or event.session != book.session:
-                continue  # of a stroke already cut (an e-stop, a new session): its outcome is out
-            kind, ticket = event.kind, book.ticket
-            if kind is riglink.StrokeEventKind.STARTED:
-                book.device_start, book.started = event.device_time, event.host_time
-            elif kind is riglink.StrokeEventKind.FINISHED:
-                book.device_end = event.device_time
+                continue  # of a stroke already settled (or of another session): its outcome is out
+            ticket, t = book.ticket, event.device_time
+            back = ticket.return_stroke
+            if event.kind is kinds.STARTED:
+                if math.isfinite(book.device_start) or not _near(t, book.device_requested):
+                    self._cut_device(book, reason=f"the rig reported a start at {t:.6f} s for one sent for "
+                                                  f"{book.device_requested:.6f} s on its clock", now=now)
+                    continue
+                book.device_start, book.started = t, event.host_time
+            elif event.kind is kinds.FINISHED:
+                if not _near(t, book.device_start + ticket.stroke.duration) or math.isfinite(book.device_end):
+                    self._cut_device(book, reason=f"the rig reported the down-stroke's end at {t:.6f} s, not "
+                                                  "its planned instant", now=now)
+                    continue
+                book.device_end = t
                 out.append(StrokeEvent("finished", ticket, event.host_time))
-                if ticket.return_stroke is None:
-                    self._device_done(book, now=now)
+                if back is None:
+                    self._held(book, t, now=now)
                 else:
                     book.returning = True
-            elif kind is riglink.StrokeEventKind.RETURNED:
-                book.device_return_end = event.device_time
+            elif event.kind is kinds.RETURNED:
+                if back is None or not _near(t, book.device_end + back.duration) or \
+                        math.isfinite(book.device_return_end):
+                    self._cut_device(book, reason=f"the rig reported the return's end at {t:.6f} s, not its "
+                                                  "planned instant", now=now)
+                    continue
+                book.device_return_end = t
                 out.append(StrokeEvent("returned", ticket, event.host_time))
-                self._device_done(book, now=now)
-            else:
-                why = _DEVICE_WHY.get(event.code, f"code {int(event.code)}")
-                if kind is riglink.StrokeEventKind.REFUSED:
-                    self._cut.append(StrokeOutcome.not_flown(
-                        ticket=ticket, status=REFUSED,
-                        reason=f"the rig refused the stroke: {why} (stroke_lead {self.stroke_lead:g} s)"))
-                else:
-                    self._cut.append(self._interrupted(book, reason=f"the rig cut the stroke: {why}",
-                                                       same_session=True))
-                self._take_wings_back()
+                self._held(book, t, now=now)
+            else:  # REFUSED or ABORTED: the answer to a cut, or the device's own
+                if book.cut_reason is None:
+                    code = event.code
+                    why = _DEVICE_WHY.get(code, f"code {int(code)}")
+                    book.cut_reason = (f"the rig refused the stroke: {why} (stroke_lead {self.stroke_lead:g} s)"
+                                       if event.kind is kinds.REFUSED and not math.isfinite(book.device_start)
+                                       else f"the rig cut the stroke: {why}")
+                    self._player.abort()
+                self._held(book, t, now=now)
         return tuple(out)
 
-    def _device_done(self, book: _Book, *, now: float) -> None:
-        """The device played the stroke to its end: the wings are the host's again, where the plan left them."""
-        self._player.device_ended(now=now)
-        ticket = book.ticket
-        if ticket.return_stroke is None:
-            q_r, q_l, _, _ = ticket.stroke.wings(t=ticket.stroke.duration)
-            self.backend.limiter.reset(right=float(q_r), left=float(q_l))
-        else:
-            self.backend.limiter.reset(right=0.0, left=0.0)
-        self._flying = None
-        book.due = now + self._result_delay
-        book.end_counts = self._stroke_counts()
-        self._pending.append(book)
+    def _held(self, book: _Book, t: float, *, now: float) -> None:
+        """The device holds the wings from its clock's ``t`` [s] on (the stroke's end, or its cut)."""
+        if not math.isfinite(book.held_from):
+            book.held_from, book.frame_deadline = t, now + HANDBACK_FRAME_TIMEOUT
 
-    def _take_wings_back(self) -> None:
-        """The stroke the device played was cut: the player drops it and the limiter restarts from the measured
-        wings, so the next setpoint (which ends the stroke on the device) moves them from where they are."""
+    def _cut_device(self, book: _Book, *, reason: str, now: float, stop: bool = True) -> None:
+        """Cut the stroke the device plays: ask it to stop (unless ``stop`` is False: an ESTOP did), and wait for its
+        answer before anything else is sent (:meth:`_settle_device`)."""
+        if book.cut_reason is None:
+            book.cut_reason = reason
         self._player.abort()
+        if stop and not math.isfinite(book.held_from):
+            self.backend.stop_stroke(stroke_id=book.device_id)
+            book.stops += 1
+        book.deadline = now + STOP_TIMEOUT
+
+    def _settle_device(self, *, now: float) -> None:
+        """Hand the wings back once the device holds them and a telemetry frame of that instant has come: the
+        limiter restarts from the wings that frame measured, and the stroke's outcome is released (flown, cut or
+        refused). Without an answer in time: the stop again, and after STOP_TRIES, from the last measured wings."""
+        book = self._flying
+        if book is None or book.device_id is None:
+            return
+        if not math.isfinite(book.held_from):
+            if now <= book.deadline:
+                return
+            if book.cut_reason is None:
+                self._cut_device(book, reason=f"the rig did not report the stroke's end within "
+                                              f"{DEVICE_REPORT_TIMEOUT:g} s of its planned end", now=now)
+                return
+            if book.stops < STOP_TRIES and not self.backend.estopped:
+                self._cut_device(book, reason=book.cut_reason, now=now)
+                return
+            book.cut_reason += " (the rig did not answer the stop: the wings restart from the last measured position)"
+            frame = self.backend.read_telemetry()
+        else:
+            frame = next((f for f in self._history if f.device_time is not None and f.device_time >= book.held_from),
+                         None)
+            if frame is None:
+                if now <= book.frame_deadline:
+                    return
+                frame = self.backend.read_telemetry()
+        if frame is not None and frame.measured:
+            self.backend.limiter.reset(right=frame.right, left=frame.left)
         self._flying = None
-        telemetry = self.backend.read_telemetry()
-        if telemetry is not None and telemetry.measured:
-            self.backend.limiter.reset(right=telemetry.right, left=telemetry.left)
+        book.end_counts = self._stroke_counts()
+        if book.cut_reason is None:  # played to its end: hold where it left the wings
+            self._player.device_ended(now=now)
+            self._cut.extend(self._release([book]))
+        else:
+            self._cut.append(self._device_cut_outcome(book, same_session=True))
+
+    def _device_cut_outcome(self, book: _Book, *, same_session: bool) -> StrokeOutcome:
+        """The outcome of a stroke the device was given and that did not play to its end: INTERRUPTED if the device
+        reported its start (its rolls up to the cut, within one session), else REFUSED."""
+        if not math.isfinite(book.device_start):
+            book.closed = True
+            reason = book.cut_reason or "not started"
+            if not reason.startswith("the rig refused"):
+                reason = f"{reason} before the stroke started"
+            return StrokeOutcome.not_flown(ticket=book.ticket, status=REFUSED, reason=reason)
+        return self._interrupted(book, reason=book.cut_reason, same_session=same_session)
 
     def _send_streamed(self, setpoint: tuple[float, float], *, dt: float, now: float) -> LimitedSetpoint:
         """Re-send the held streamed pair: limited as every setpoint, counted only as rate-limited, and that once
@@ -642,7 +744,7 @@ class SetpointStreamer:
             return
         ticket = book.ticket
         tau = telemetry.device_time - book.device_start
-        if tau < 0.0:
+        if tau < 0.0 or telemetry.device_time > book.held_from:  # before the start, or after a cut's hold began
             return
         if tau <= ticket.stroke.duration or ticket.return_stroke is None:
             q_r, q_l, _, _ = ticket.stroke.wings(t=tau)
@@ -654,12 +756,6 @@ class SetpointStreamer:
     def _check_continuity(self, *, now: float) -> None:
         """Interrupt the strokes under way if the link went down or the device started a new session, or the device
         that plays the flying stroke has not reported its end in time."""
-        flying = self._flying
-        if flying is not None and flying.device_id is not None and now > flying.deadline:
-            self._cut.append(self._interrupted(flying, reason=(
-                f"the rig did not report the stroke's end within {DEVICE_REPORT_TIMEOUT:g} s of its planned end"),
-                same_session=True))
-            self._take_wings_back()
         books = ([self._flying] if self._flying is not None else []) + self._pending
         if not books:
             return
@@ -672,15 +768,18 @@ class SetpointStreamer:
                 what = "during its return" if book.returning else "during the stroke"
             else:
                 what = f"before the {'return' if book.returning else 'stroke'}'s end was measured"
-            if book.session != backend.session:
+            same_session = book.session == backend.session
+            if not same_session:
                 reason = (f"device restarted or reconnected {what}"
                           + (" (its roll spans two device sessions)" if book.end_counts is None else ""))
-                self._cut.append(self._interrupted(book, reason=reason, same_session=False))
             elif down or book.disconnects != stats.disconnects:
-                self._cut.append(self._interrupted(book, reason=f"link lost {what}: {stats.last_error}",
-                                                   same_session=True))
+                reason = f"link lost {what}: {stats.last_error}"
             else:
                 continue
+            if book.device_id is not None and book.cut_reason is not None:  # cut before: that is why it ended
+                self._cut.append(self._device_cut_outcome(book, same_session=same_session))
+            else:
+                self._cut.append(self._interrupted(book, reason=reason, same_session=same_session))
             if book is self._flying:
                 self._player.abort()
                 self._flying = None
@@ -750,11 +849,10 @@ class SetpointStreamer:
         planned offset within :data:`DEVICE_TIMING_TOLERANCE`; the host sent no setpoint of it (gap 0)."""
         start, end, back_end = book.device_instants()
         ticket = book.ticket
-        on_time = abs(end - start - ticket.stroke.duration) <= DEVICE_TIMING_TOLERANCE
+        on_time = book.cut_reason is None and _near(start, book.device_requested) and \
+            _near(end, start + ticket.stroke.duration)
         if ticket.return_stroke is not None:
-            on_time = on_time and abs(back_end - end - ticket.return_stroke.duration) <= DEVICE_TIMING_TOLERANCE
-        if not on_time and all(math.isfinite(t) for t in book.device_instants()[:2]):
-            self._late.append((ticket.command_id, 0.0))  # played, but not at its planned instants
+            on_time = on_time and _near(back_end, end + ticket.return_stroke.duration)
         return {"timing_ok": bool(on_time), "max_setpoint_gap": 0.0}
 
     def _interrupted(self, book: _Book, *, reason: str, same_session: bool) -> StrokeOutcome:
@@ -774,9 +872,13 @@ class SetpointStreamer:
         end; an instant not reached yet (a cut stroke) reads the latest frame, and a return whose start was not
         reached is NaN."""
         stroke, back = book.ticket.stroke, book.ticket.return_stroke
-        if book.device_id is not None:  # the device's own instants, on its clock
+        if book.device_id is not None:  # the device's own instants, on its clock; a cut: up to where it held
             device = True
             start, down_end, back_end = book.device_instants()
+            if not math.isfinite(down_end):
+                down_end, back = book.held_from, None  # cut in the down-stroke: no return flew
+            elif back is not None and not math.isfinite(back_end):
+                back_end = book.held_from
         else:
             device = False
             start = book.started + self.backend.playout_delay
@@ -828,12 +930,17 @@ class SetpointStreamer:
         outcomes = []
         if self._flying is not None:
             flying = self._flying
-            outcomes.append(self._interrupted(
-                flying, reason=f"{reason} during its return" if flying.returning else reason,
-                same_session=flying.session == self.backend.session))
-            if flying.device_id is not None:
-                self._take_wings_back()
-            self._flying = None
+            why = f"{reason} during its return" if flying.returning else reason
+            backend = self.backend
+            if flying.device_id is not None and backend.link_state is LinkState.CONNECTED \
+                    and flying.session == backend.session:
+                # The device plays it: stop it there (an e-stop already did) and wait for its answer; the outcome
+                # and the hand-back follow (a tick, or close).
+                self._cut_device(flying, reason=why, now=self._clock(), stop=not backend.estopped)
+            else:
+                outcomes.append(self._interrupted(flying, reason=why,
+                                                  same_session=flying.session == self.backend.session))
+                self._flying = None
         outcomes += [StrokeOutcome.not_flown(ticket=ticket, status=REFUSED,
                                              reason=f"{reason} before the stroke started")
                      for ticket in self._player.waiting()]
@@ -842,7 +949,9 @@ class SetpointStreamer:
     def _forget_inputs(self) -> None:
         self._player.clear()
         self._arrivals.clear()  # their tickets left the player's queue: ids may be reused
-        self._flying = None
+        flying = self._flying
+        if flying is None or flying.device_id is None or flying.cut_reason is None:
+            self._flying = None  # (a stroke the device was told to stop stays until the device answers)
 
     # ---- statistics -------------------------------------------------------------------------
     def take_stats(self, *, now: float) -> StreamStats:
@@ -893,6 +1002,11 @@ def timing_problem(stats: StreamStats, *, stream_rate: float, gap_budget: float)
         problems.append(f"{len(stats.late_strokes)} stroke(s) not played on time ({ids}{more}): a setpoint gap of "
                         f"up to {worst * 1e3:.1f} ms, beyond the {gap_budget * 1e3:.1f} ms budget")
     return "; ".join(problems)
+
+
+def _near(t: float, planned: float) -> bool:
+    """Whether a device instant ``t`` [s] is its ``planned`` one, within :data:`DEVICE_TIMING_TOLERANCE`."""
+    return abs(t - planned) <= DEVICE_TIMING_TOLERANCE
 
 
 def _encoder(telemetry: Telemetry | None) -> tuple[float, float]:

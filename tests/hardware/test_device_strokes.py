@@ -15,6 +15,7 @@ import pytest
 from rollflap_ros.domain.outcome import FLOWN, INTERRUPTED, REFUSED, StrokeTicket
 from rollflap_ros.domain.stroke import ReturnStroke, Stroke
 from rollflap_ros.emulators.rig import RigEmulator
+from rollflap_ros.hardware.backend import Telemetry
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.hardware.rig_backend import RigBackend
 from rollflap_ros.hardware.stroke_player import Phase, StrokePlayer
@@ -151,7 +152,8 @@ def test_an_estop_in_mid_stroke_cuts_it_on_the_rig_and_reports_it_interrupted(ri
     streamer.play(ticket(30.0), now=time.monotonic())
     run(streamer, until=lambda r: streamer.phase is Phase.DEVICE and bool(emu.stroke_events))
     time.sleep(0.03)
-    [outcome] = streamer.estop()
+    assert streamer.estop() == ()  # the rig's answer to its ESTOP comes first: then the outcome
+    [outcome] = run(streamer, until=lambda r: len(r) == 1)
     assert outcome.status == INTERRUPTED and outcome.reason == "e-stop"
     time.sleep(0.05)
     wings = list(emu.wings)
@@ -166,12 +168,20 @@ def test_deactivating_in_mid_stroke_takes_the_wings_back_from_where_they_are_wit
     run(streamer, until=lambda r: streamer.phase is Phase.DEVICE and bool(emu.stroke_events))
     time.sleep(0.04)
     streamer.tick(now=time.monotonic())
-    [outcome] = streamer.deactivate()
-    assert outcome.status == INTERRUPTED
     seen_before = len(emu.setpoint_log)
-    run(streamer, until=lambda r: not streamer.parking, timeout=10.0)
+    assert streamer.deactivate() == ()  # the rig is told to stop; the outcome follows its answer
+    [outcome] = run(streamer, until=lambda r: len(r) == 1)
+    assert outcome.status == INTERRUPTED and outcome.reason == "driver deactivated", outcome
+    assert math.isfinite(outcome.flown_roll)  # the roll up to where the rig held the wings
     assert [e.kind.name for e in emu.stroke_events] == ["STARTED", "ABORTED"]
-    assert emu.stroke_events[-1].code.name == "HOST_STREAM"
+    assert emu.stroke_events[-1].code.name == "HOST_STOP"
+    run(streamer, until=lambda r: not streamer.parking, timeout=10.0)
+    # Nothing was sent between the stop and the rig's answer; the first setpoint after it starts where the rig held
+    # the wings (its own record of them), one parking step away (1 rad/s), not where an older frame had them.
+    assert list(emu.resumes) == [seen_before], (emu.resumes, seen_before)
+    held = emu.resumes[seen_before]
+    first = emu.setpoint_log[seen_before][2]
+    assert max(abs(first.right - held[0]), abs(first.left - held[1])) <= 1.0 * 0.02 + 1e-5, (first, held)
     # Every setpoint of the way back: within the speed limit from the one before, the first from where the wings were.
     log = emu.setpoint_log[seen_before:]
     time.sleep(0.1)  # the last setpoints are played a playout delay after their stamps
@@ -198,3 +208,130 @@ def test_a_stroke_beyond_the_speed_limit_is_streamed_through_the_limiter_and_cou
     outcome = run(streamer, until=lambda r: len(r) == 1)[0]
     assert not emu.stroke_log  # 62.5 rad/s peak > 60: not handed over
     assert outcome.setpoints_rate_limited > 0
+
+
+# ---- the host's side against a scripted rig: what it does with reports that do not fit, and when none come -------
+
+class ScriptedRig:
+    """A v3 rig whose reports the test writes: a LoopBackend that plays strokes, with one telemetry frame per poll
+    (device clock = host clock here) at ``wings``, and the events the test queues."""
+
+    @staticmethod
+    def make():
+        from tests.hardware.test_streamer import Clock, LoopBackend, calibration
+
+        class Rig(LoopBackend):
+            plays_strokes = True
+
+            def __init__(self, **kwargs):
+                super().__init__(**kwargs)
+                self.sent, self.stops, self.events, self.wings = [], [], [], (0.0, 0.0)
+
+            def send_stroke(self, *, stroke, return_stroke, start):
+                self.sent.append((stroke, return_stroke, start))
+                return len(self.sent), start
+
+            def stop_stroke(self, *, stroke_id):
+                self.stops.append(stroke_id)
+                return True
+
+            def take_stroke_events(self):
+                events, self.events = tuple(self.events), []
+                return events
+
+            def poll(self):
+                super().poll()
+                t = self._clock()
+                self._receive_telemetry(Telemetry(stamp=t, right=self.wings[0], left=self.wings[1], measured=True,
+                                                  device_time=t, roll=0.0, roll_rate=0.0, sample_time=t))
+
+        clock = Clock()
+        rig = Rig(calibration=calibration(limits=(-0.2, 2.9), max_speed=60.0), clock=clock, keepalive_period=1000.0)
+        rig.open(port="loop://", baud=115200, allow_loopback=True)
+        streamer = SetpointStreamer(backend=rig, player=StrokePlayer(watchdog_timeout=0.2, settle_time=0.004),
+                                    period=0.002, result_delay=0.01, clock=clock, stroke_lead=0.05)
+        streamer.activate()
+        return streamer, rig, clock
+
+
+def _event(rig, kind, t, code=0):
+    from rollflap_ros.hardware.rig_backend import DeviceStrokeEvent
+    from rollflap_ros.hardware.riglink import StrokeEventKind, StrokeRefusal
+
+    rig.events.append(DeviceStrokeEvent(stroke_id=len(rig.sent), kind=StrokeEventKind[kind],
+                                        code=StrokeRefusal(code), device_time=t, host_time=t, session=rig.session))
+
+
+def _to_hand_over(streamer, rig, clock, command_id=1):
+    streamer.play(ticket(20.0, command_id=command_id), now=clock.now)
+    for _ in range(50):
+        clock.now += 0.002
+        streamer.tick(now=clock.now)
+        if rig.sent:
+            return rig.sent[-1][2]  # the start the stroke was given
+    raise AssertionError("not handed over")
+
+
+def _ticks(streamer, clock, n):
+    out = []
+    for _ in range(n):
+        clock.now += 0.002
+        report = streamer.tick(now=clock.now)
+        out.append(report)
+    return out
+
+
+def test_an_end_reported_without_a_start_or_at_the_wrong_instant_is_never_flown_and_moves_nothing():
+    for script in ("no start", "early end", "absurd start"):
+        streamer, rig, clock = ScriptedRig.make()
+        start = _to_hand_over(streamer, rig, clock)
+        duration = rig.sent[-1][0].duration
+        if script == "no start":
+            _event(rig, "FINISHED", start + duration)
+        elif script == "early end":  # right after the hand-over, while the wings are still at the start pose
+            _event(rig, "STARTED", start)
+            _event(rig, "FINISHED", start + 0.001)
+        else:
+            _event(rig, "STARTED", 2.0**64 * 1e-6)
+        reports = _ticks(streamer, clock, 5)
+        assert rig.stops == [1], script  # the host stops the stroke
+        assert all(r.sent is None for r in reports), script  # and sends nothing until the rig answers
+        _event(rig, "ABORTED", clock.now, code=11)
+        reports = _ticks(streamer, clock, 5)
+        results = [o for r in reports for o in r.results]
+        assert len(results) == 1 and results[0].status != "flown", (script, results)
+        assert "the rig reported" in results[0].reason and not results[0].timing_ok, results[0]
+        # The limiter restarts from the wings the rig measured where it held them (0, 0 here), not from the plan's
+        # end pose: the first setpoint after is a parking step from there, not a jump.
+        first = next(r.sent for r in reports if r.sent is not None)
+        assert max(abs(first.right), abs(first.left)) < 1e-9, (script, first)
+
+
+def test_a_lost_end_report_is_stopped_and_a_rig_that_never_answers_is_given_up_on_from_its_last_measured_wings():
+    streamer, rig, clock = ScriptedRig.make()
+    start = _to_hand_over(streamer, rig, clock)
+    _event(rig, "STARTED", start)
+    stroke = rig.sent[-1][0]
+    rig.wings = (0.3, 0.2)  # where the rig's last frames have the wings
+    # No FINISHED: 1 s after the planned end (plus the result delay) the host stops it, and again (3 stops in all).
+    clock.now = start + stroke.duration + 0.01 + 1.0
+    reports = _ticks(streamer, clock, 1)
+    assert rig.stops == [1]
+    reports = _ticks(streamer, clock, 400)  # 0.8 s, no answer
+    results = [o for r in reports for o in r.results]
+    assert rig.stops == [1, 1, 1]
+    assert len(results) == 1 and results[0].status == "interrupted", results
+    assert "did not report the stroke's end" in results[0].reason and "did not answer the stop" in results[0].reason
+    assert streamer.backend.limiter.last != (stroke.sweep_right, stroke.sweep_left)
+    first = next(r.sent for r in reports if r.sent is not None)
+    assert first.right == pytest.approx(0.3, abs=0.01) and first.left == pytest.approx(0.2, abs=0.01)
+
+
+def test_a_deactivate_before_the_rig_started_the_stroke_is_refused_not_interrupted():
+    streamer, rig, clock = ScriptedRig.make()
+    _to_hand_over(streamer, rig, clock)
+    assert streamer.deactivate() == () and rig.stops == [1]
+    _event(rig, "REFUSED", clock.now, code=11)
+    results = [o for r in _ticks(streamer, clock, 5) for o in r.results]
+    assert len(results) == 1 and results[0].status == "refused", results
+    assert results[0].reason == "driver deactivated before the stroke started"

@@ -128,9 +128,15 @@ def test_stroke_frame_by_hand():
 
 def test_stroke_event_round_trips_and_stroke_fields_out_of_range_are_refused_by_name():
     event = riglink.StrokeEvent(stroke_id=65535, kind=riglink.StrokeEventKind.ABORTED,
-                                code=riglink.StrokeRefusal.HOST_STREAM, device_time_us=2**64 - 1)
+                                code=riglink.StrokeRefusal.HOST_STOP, device_time_us=2**64 - 1)
     assert riglink.decode_message(message_type=MsgType.STROKE_EVENT, payload=event.pack()) == event
     assert riglink.frame_size(MsgType.STROKE_EVENT) == 21
+    # A refusal code this host does not know (a newer firmware's) is still an answer: kept as its number.
+    newer = riglink.decode_message(message_type=MsgType.STROKE_EVENT, payload=bytes([3, 0, 4, 77]) + bytes(8))
+    assert newer.kind is riglink.StrokeEventKind.REFUSED and newer.code == 77 and newer.stroke_id == 3
+    stop = riglink.StrokeStop(stroke_id=513)
+    assert riglink.decode_message(message_type=MsgType.STROKE_STOP, payload=stop.pack()) == stop
+    assert riglink.frame_size(MsgType.STROKE_STOP) == 11
     good = dict(stroke_id=1, start_us=10, profile="smooth", duration=0.1, sweep_right=1.0, sweep_left=1.0,
                 peak_right=0.5, peak_left=0.5, return_right=0.2, return_left=0.15)
     assert riglink.StrokeFrame.unpack(riglink.StrokeFrame(**good).pack()) == riglink.StrokeFrame(**good)
@@ -145,5 +151,5 @@ def test_stroke_event_round_trips_and_stroke_fields_out_of_range_are_refused_by_
     payload[10] = 9
     with pytest.raises(ValueError, match="bad STROKE payload"):
         riglink.decode_message(message_type=MsgType.STROKE, payload=bytes(payload))
-    with pytest.raises(ValueError, match="bad STROKE_EVENT payload"):
+    with pytest.raises(ValueError, match="bad STROKE_EVENT payload"):  # a kind outside the enum
         riglink.decode_message(message_type=MsgType.STROKE_EVENT, payload=bytes([1, 0, 99, 0]) + bytes(8))
