@@ -27,7 +27,7 @@ from collections import deque
 from typing import Sequence
 
 from rollflap_ros.base import checks
-from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
+from rollflap_ros.domain.stroke import motion_bounds
 from rollflap_ros.emulators.pty_device import PtyDevice, common_arguments, run_from_command_line
 from rollflap_ros.hardware import riglink
 from rollflap_ros.hardware.clock_map import ClockMap
@@ -57,11 +57,7 @@ class DeviceStroke:
     def __init__(self, frame: riglink.StrokeFrame) -> None:
         self.frame = frame
         self.start = frame.start_us * 1e-6
-        self.down = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                           peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
-        self.back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                                  duration_right=frame.return_right, duration_left=frame.return_left)
-                     if frame.has_return else None)
+        self.down, self.back = frame.strokes()
         self.end = self.start + self.down.duration + (self.back.duration if self.back is not None else 0.0)
         self.started = False  # STARTED sent
         self.finished = False  # FINISHED sent

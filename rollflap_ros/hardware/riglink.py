@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import ClassVar, Union
 
 from rollflap_ros.base import checks
+from rollflap_ros.domain.stroke import ReturnStroke, Stroke
 from rollflap_ros.hardware.crc import crc16
 from rollflap_ros.model.kinematics import PROFILES
 
@@ -379,6 +380,21 @@ class StrokeFrame:
     @property
     def has_return(self) -> bool:
         return self.return_right > 0.0 or self.return_left > 0.0
+
+    def strokes(self) -> tuple[Stroke, ReturnStroke | None]:
+        """The down-stroke and its return (None without one) this frame describes, in the package's kinematics.
+
+        Raises
+        ------
+        ValueError
+            A field is out of the stroke's range (family, sweep, peak time, duration), named.
+        """
+        down = Stroke(profile=self.profile, sweep_right=self.sweep_right, sweep_left=self.sweep_left,
+                      peak_right=self.peak_right, peak_left=self.peak_left, duration=self.duration)
+        back = (ReturnStroke(profile=self.profile, sweep_right=self.sweep_right, sweep_left=self.sweep_left,
+                             duration_right=self.return_right, duration_left=self.return_left)
+                if self.has_return else None)
+        return down, back
 
     def pack(self) -> bytes:
         if self.profile not in PROFILE_CODES:

@@ -14,7 +14,7 @@ import struct
 import time
 from dataclasses import dataclass
 
-from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
+from rollflap_ros.domain.stroke import motion_bounds
 from rollflap_ros.hardware.calibration import Calibration, load_calibration
 from device_process import ChildDevice
 from support import REPO, Collector, spin_until
@@ -244,11 +244,7 @@ def audit_rig(received: list, *, cal: Calibration, resets: dict[int, tuple[float
         previous = (host_us, values)
     for frame in strokes:
         audit.setpoints += 1
-        stroke = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                        peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
-        back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                             duration_right=frame.return_right, duration_left=frame.return_left)
-                if frame.has_return else None)
+        stroke, back = frame.strokes()
         bounds = motion_bounds(stroke=stroke, return_stroke=back)
         for joint, low, high, speed in zip(joints, bounds.low, bounds.high, bounds.speed):
             if low < joint.min_angle - slack or high > joint.max_angle + slack:

@@ -15,7 +15,7 @@ import pytest
 
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
-from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
+from rollflap_ros.domain.stroke import motion_bounds
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.msg import RollCommand
 from support import REPO, installed_executable, wait_for_match
@@ -83,11 +83,7 @@ def assert_limited(setpoints, rig=None, *, first: int = 0) -> None:
         for joint, a, b in zip(CAL.joints, (r0, l0), (r1, l1)):
             assert abs(b - a) <= joint.max_speed * 0.02 + 2e-6, (joint.name, a, b, k, setpoints[max(0, k - 3):k + 4])
     for frame in strokes:
-        stroke = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                        peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
-        back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                             duration_right=frame.return_right, duration_left=frame.return_left)
-                if frame.has_return else None)
+        stroke, back = frame.strokes()
         problem = CAL.limiter().outside(**vars(motion_bounds(stroke=stroke, return_stroke=back)))
         assert not problem, (frame, problem)
 

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from hil.driver_client import DriverClient, driver_args
 from hil.support_hil import RigProcess
-from rollflap_ros.domain.stroke import ReturnStroke, Stroke, motion_bounds
+from rollflap_ros.domain.stroke import motion_bounds
 from rollflap_ros.hardware.calibration import load_calibration
 from rollflap_ros.harness.load import cpu_load
 from rollflap_ros.messages import cycle_profile, stroke_from_msg
@@ -200,10 +200,6 @@ def test_no_command_of_any_kind_makes_a_setpoint_leave_the_limits(hil):
     # The strokes the rig played itself (the valid profiles among them): inside the limits, within the speed limit.
     _, strokes = rig.emulator.played()
     for frame in strokes:
-        stroke = Stroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                        peak_right=frame.peak_right, peak_left=frame.peak_left, duration=frame.duration)
-        back = (ReturnStroke(profile=frame.profile, sweep_right=frame.sweep_right, sweep_left=frame.sweep_left,
-                             duration_right=frame.return_right, duration_left=frame.return_left)
-                if frame.has_return else None)
+        stroke, back = frame.strokes()
         assert not cal.limiter().outside(**vars(motion_bounds(stroke=stroke, return_stroke=back))), frame
     assert driver.process.proc.poll() is None
