@@ -307,7 +307,11 @@ class DriverNode(LifecycleNode):
 
     def _exit_park_speed(self) -> float:
         backend = self._streamer.backend
-        distance = max(abs(q - s) for q, s in zip(backend.limiter.last, backend.calibration.safe_pose))
+        poses = [backend.limiter.last]  # and where the wings are measured (a stroke the rig plays moves them itself)
+        telemetry = backend.read_telemetry()
+        if telemetry is not None and telemetry.measured:
+            poses.append((telemetry.right, telemetry.left))
+        distance = max(abs(q - s) for pose in poses for q, s in zip(pose, backend.calibration.safe_pose))
         return max(self._values["preposition_speed"], distance / EXIT_PARK_TIME)
 
     def destroy_node(self) -> None:

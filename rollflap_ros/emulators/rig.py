@@ -388,7 +388,11 @@ class RigEmulator(PtyDevice):
         self._stroke = stroke
 
     def _stroke_stop(self, stop: riglink.StrokeStop) -> None:
-        """STROKE_STOP (v3): end the stroke now, the wings held where they are; answered even if none plays."""
+        """STROKE_STOP (v3): end the stroke now, the wings held where they are; answered even if none plays (an
+        unarmed device, e.g. one that restarted, answers ERROR NOT_ARMED: it holds nothing of that session)."""
+        if not self.status & (Status.ARMED | Status.ESTOPPED):
+            self._send(riglink.ErrorReply(code=ErrorCode.NOT_ARMED, ref_seq=self._last_seq or 0))
+            return
         self._last_feed_step = self.steps
         if self._stroke is not None and self._stroke.frame.stroke_id == stop.stroke_id:
             self._end_stroke(StrokeEventKind.ABORTED, StrokeRefusal.HOST_STOP)

@@ -229,7 +229,10 @@ class _Book:
     device_return_end: float = math.nan
     deadline: float = math.inf
     cut_reason: str | None = None
+    host_cut: bool = False  # the cut is the host's (a stop sent), not the device's own
+    reported: bool = False  # the device reported the stroke moving (a STARTED, FINISHED or RETURNED, fitting or not)
     held_from: float = math.nan
+    frames_at_hold: int = 0  # telemetry frames received when the device said it holds the wings
     frame_deadline: float = math.inf
     stops: int = 0
 
@@ -309,6 +312,7 @@ class SetpointStreamer:
         self._sent: deque[tuple[float, float, float, tuple[_Book, ...]]] = deque(maxlen=_SENT_KEPT)
         self._history: deque[Telemetry] = deque(maxlen=_HISTORY_FRAMES)  # what the open strokes are read from
         self._history_session = backend.session  # the device session the kept frames are of
+        self._frames_seen = 0  # telemetry frames received in all (the hand-back takes only frames after its answer)
         # What the limiter counted for streamed pairs (rejected, clamped, rate-limited): left out of every stroke's.
         self._stream_counts = [0, 0, 0]
         self._stream_rate_counted = False  # the held streamed pair has counted as rate-limited once already
@@ -508,6 +512,7 @@ class SetpointStreamer:
             # stamp against this session's instants (and no stroke spans two sessions: those are cut).
             self._history.clear()
             self._history_session = backend.session
+        self._frames_seen += len(frames)
         self._remember(frames, now=now)
         return frames
 
@@ -600,6 +605,8 @@ class SetpointStreamer:
                 continue  # of a stroke already settled (or of another session): its outcome is out
             ticket, t = book.ticket, event.device_time
             back = ticket.return_stroke
+            if event.kind in (kinds.STARTED, kinds.FINISHED, kinds.RETURNED):
+                book.reported = True
             if event.kind is kinds.STARTED:
                 if math.isfinite(book.device_start) or not _near(t, book.device_requested):
                     self._cut_device(book, reason=f"the rig reported a start at {t:.6f} s for one sent for "
@@ -614,7 +621,7 @@ class SetpointStreamer:
                 book.device_end = t
                 out.append(StrokeEvent("finished", ticket, event.host_time))
                 if back is None:
-                    self._held(book, t, now=now)
+                    self._ended(book, t, now=now)
                 else:
                     book.returning = True
             elif event.kind is kinds.RETURNED:
@@ -625,8 +632,10 @@ class SetpointStreamer:
                     continue
                 book.device_return_end = t
                 out.append(StrokeEvent("returned", ticket, event.host_time))
-                self._held(book, t, now=now)
+                self._ended(book, t, now=now)
             else:  # REFUSED or ABORTED: the answer to a cut, or the device's own
+                if math.isfinite(book.held_from):
+                    continue  # it had ended (or been answered) already: the wings are held since then
                 if book.cut_reason is None:
                     code = event.code
                     why = _DEVICE_WHY.get(code, f"code {int(code)}")
@@ -637,16 +646,26 @@ class SetpointStreamer:
                 self._held(book, t, now=now)
         return tuple(out)
 
+    def _ended(self, book: _Book, t: float, *, now: float) -> None:
+        """The device played the stroke to its end at its clock's ``t`` [s]: flown, even if the host had just asked
+        it to stop (the end came first; the device answers that stop with the wings already held)."""
+        if book.host_cut and not math.isfinite(book.held_from):
+            book.cut_reason, book.host_cut = None, False
+        self._held(book, t, now=now)
+
     def _held(self, book: _Book, t: float, *, now: float) -> None:
         """The device holds the wings from its clock's ``t`` [s] on (the stroke's end, or its cut)."""
         if not math.isfinite(book.held_from):
             book.held_from, book.frame_deadline = t, now + HANDBACK_FRAME_TIMEOUT
+            book.frames_at_hold = self._frames_seen
 
     def _cut_device(self, book: _Book, *, reason: str, now: float, stop: bool = True) -> None:
         """Cut the stroke the device plays: ask it to stop (unless ``stop`` is False: an ESTOP did), and wait for its
         answer before anything else is sent (:meth:`_settle_device`)."""
+        if math.isfinite(book.held_from) and book.cut_reason is None:
+            return  # it has played to its end already: its hand-back is under way, and it is flown
         if book.cut_reason is None:
-            book.cut_reason = reason
+            book.cut_reason, book.host_cut = reason, True
         self._player.abort()
         if stop and not math.isfinite(book.held_from):
             self.backend.stop_stroke(stroke_id=book.device_id)
@@ -670,16 +689,21 @@ class SetpointStreamer:
             if book.stops < STOP_TRIES and not self.backend.estopped:
                 self._cut_device(book, reason=book.cut_reason, now=now)
                 return
-            book.cut_reason += " (the rig did not answer the stop: the wings restart from the last measured position)"
-            frame = self.backend.read_telemetry()
-        else:
-            frame = next((f for f in self._history if f.device_time is not None and f.device_time >= book.held_from),
-                         None)
+            self._give_up(book, why="the rig did not answer the stop")
+            return
+        # The frame that hands the wings back: one that came after the device's answer (never an older one, whatever
+        # the answer's stamp says) and describes its hold instant or later.
+        new = list(self._history)[-(self._frames_seen - book.frames_at_hold):] \
+            if self._frames_seen > book.frames_at_hold else []
+        frame = next((f for f in new if f.device_time is not None and f.device_time >= book.held_from), None)
+        if frame is None and now > book.frame_deadline:
+            frame = new[-1] if new else None  # measured after the answer: where the wings are held
             if frame is None:
-                if now <= book.frame_deadline:
-                    return
-                frame = self.backend.read_telemetry()
-        if frame is not None and frame.measured:
+                self._give_up(book, why="no telemetry came after the rig's answer")
+                return
+        if frame is None:
+            return
+        if frame.measured:
             self.backend.limiter.reset(right=frame.right, left=frame.left)
         self._flying = None
         book.end_counts = self._stroke_counts()
@@ -689,9 +713,22 @@ class SetpointStreamer:
         else:
             self._cut.append(self._device_cut_outcome(book, same_session=True))
 
+    def _give_up(self, book: _Book, *, why: str) -> None:
+        """The device does not say where it holds the wings: nothing may be streamed from a guess (a rig still
+        playing the stroke would take the next setpoint it accepts as a jump), so the e-stop is latched (the servos
+        are cut; activate handshakes again and restarts from measured wings) and the stroke is cut for that."""
+        self.backend.estop()
+        book.cut_reason = f"{book.cut_reason}; {why}: e-stop latched"
+        self._flying = None
+        book.end_counts = self._stroke_counts()
+        self._cut.append(self._device_cut_outcome(book, same_session=True))
+
     def _device_cut_outcome(self, book: _Book, *, same_session: bool) -> StrokeOutcome:
         """The outcome of a stroke the device was given and that did not play to its end: INTERRUPTED if the device
-        reported its start (its rolls up to the cut, within one session), else REFUSED."""
+        reported it moving (its rolls up to the cut within one session, if it reported the start; else NaN), else
+        REFUSED."""
+        if not math.isfinite(book.device_start) and book.reported:
+            return self._interrupted(book, reason=book.cut_reason, same_session=False)
         if not math.isfinite(book.device_start):
             book.closed = True
             reason = book.cut_reason or "not started"

@@ -203,10 +203,11 @@ def test_a_v2_rig_keeps_the_stream(rig):
 
 def test_a_stroke_beyond_the_speed_limit_is_streamed_through_the_limiter_and_counted(rig):
     streamer, emu = rig
-    fast = Stroke(profile="triangular", sweep_right=2.5, sweep_left=2.0, peak_right=0.5, peak_left=0.5, duration=0.08)
+    # Peak 2 x 2.5 / 0.05 = 100 rad/s: beyond 60 rad/s however late the ticks sample it.
+    fast = Stroke(profile="triangular", sweep_right=2.5, sweep_left=2.0, peak_right=0.5, peak_left=0.5, duration=0.05)
     streamer.play(StrokeTicket(stroke=fast, command_id=3), now=time.monotonic())
     outcome = run(streamer, until=lambda r: len(r) == 1)[0]
-    assert not emu.stroke_log  # 62.5 rad/s peak > 60: not handed over
+    assert not emu.stroke_log  # beyond the speed limit: not handed over
     assert outcome.setpoints_rate_limited > 0
 
 
@@ -299,7 +300,8 @@ def test_an_end_reported_without_a_start_or_at_the_wrong_instant_is_never_flown_
         _event(rig, "ABORTED", clock.now, code=11)
         reports = _ticks(streamer, clock, 5)
         results = [o for r in reports for o in r.results]
-        assert len(results) == 1 and results[0].status != "flown", (script, results)
+        # The rig reported it moving (an end, or a start): cut, never flown, never "refused".
+        assert len(results) == 1 and results[0].status == "interrupted", (script, results)
         assert "the rig reported" in results[0].reason and not results[0].timing_ok, results[0]
         # The limiter restarts from the wings the rig measured where it held them (0, 0 here), not from the plan's
         # end pose: the first setpoint after is a parking step from there, not a jump.
@@ -307,24 +309,53 @@ def test_an_end_reported_without_a_start_or_at_the_wrong_instant_is_never_flown_
         assert max(abs(first.right), abs(first.left)) < 1e-9, (script, first)
 
 
-def test_a_lost_end_report_is_stopped_and_a_rig_that_never_answers_is_given_up_on_from_its_last_measured_wings():
+def test_a_lost_end_report_is_stopped_and_a_rig_that_never_answers_is_cut_by_the_estop_never_streamed_to():
     streamer, rig, clock = ScriptedRig.make()
     start = _to_hand_over(streamer, rig, clock)
     _event(rig, "STARTED", start)
     stroke = rig.sent[-1][0]
-    rig.wings = (0.3, 0.2)  # where the rig's last frames have the wings
+    rig.wings = (0.3, 0.2)  # where the rig's frames have the wings: it may still be playing
     # No FINISHED: 1 s after the planned end (plus the result delay) the host stops it, and again (3 stops in all).
     clock.now = start + stroke.duration + 0.01 + 1.0
-    reports = _ticks(streamer, clock, 1)
+    _ticks(streamer, clock, 1)
     assert rig.stops == [1]
     reports = _ticks(streamer, clock, 400)  # 0.8 s, no answer
     results = [o for r in reports for o in r.results]
     assert rig.stops == [1, 1, 1]
     assert len(results) == 1 and results[0].status == "interrupted", results
-    assert "did not report the stroke's end" in results[0].reason and "did not answer the stop" in results[0].reason
-    assert streamer.backend.limiter.last != (stroke.sweep_right, stroke.sweep_left)
+    assert "did not report the stroke's end" in results[0].reason and "did not answer the stop: e-stop latched" \
+        in results[0].reason
+    # A rig that does not say where it holds the wings is never streamed to (it could still be playing: the next
+    # setpoint it took would be a jump): the e-stop cuts its servos.
+    assert streamer.estopped and all(r.sent is None for r in reports)
+
+
+def test_an_answer_stamped_before_frames_already_seen_hands_back_only_from_a_frame_that_came_after_it():
+    streamer, rig, clock = ScriptedRig.make()
+    start = _to_hand_over(streamer, rig, clock)
+    _event(rig, "STARTED", start)
+    clock.now = start + 0.05
+    rig.wings = (0.8, 0.6)
+    _ticks(streamer, clock, 3)  # frames at (0.8, 0.6)
+    assert streamer.deactivate() == () and rig.stops == [1]
+    _event(rig, "ABORTED", 0.01, code=11)  # stamped on a clock that restarted: earlier than every frame kept
+    reports = _ticks(streamer, clock, 5)
     first = next(r.sent for r in reports if r.sent is not None)
-    assert first.right == pytest.approx(0.3, abs=0.01) and first.left == pytest.approx(0.2, abs=0.01)
+    assert first.right == pytest.approx(0.8, abs=0.01) and first.left == pytest.approx(0.6, abs=0.01), first
+
+
+def test_a_stroke_that_ends_before_the_rigs_answer_to_a_stop_is_flown():
+    streamer, rig, clock = ScriptedRig.make()
+    start = _to_hand_over(streamer, rig, clock)
+    stroke = rig.sent[-1][0]
+    _event(rig, "STARTED", start)
+    clock.now = start + stroke.duration + 0.001
+    streamer.tick(now=clock.now)
+    assert streamer.deactivate() == () and rig.stops == [1]  # the stop crosses the rig's FINISHED on the wire
+    _event(rig, "FINISHED", start + stroke.duration)
+    _event(rig, "ABORTED", clock.now, code=11)
+    results = [o for r in _ticks(streamer, clock, 5) for o in r.results]
+    assert len(results) == 1 and results[0].status == "flown" and results[0].timing_ok, results
 
 
 def test_a_deactivate_before_the_rig_started_the_stroke_is_refused_not_interrupted():
