@@ -73,6 +73,23 @@ def wait_for_planner(driver: DriverClient, publishers: int) -> None:
     assert driver.wait(lambda: int(driver.diag_value("profile_publishers", "0")) >= publishers, 30.0), driver.diag()
 
 
+def planner_answers(driver: DriverClient, *, first_id: int) -> None:
+    """End to end: a small command is answered through the planner and the driver (a result, whatever it says), sent
+    again under a new id every 3 s until one is. The graph's match counts can still include a planner just stopped
+    (on Jazzy a command sent on them was lost in two of three runs); an answer cannot. One publisher's messages
+    arrive in order, so once a probe is answered every earlier one was answered before it or lost before the match:
+    none flies into the next measurement."""
+    sent: list[int] = []
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline:
+        command_id = first_id + len(sent)
+        sent.append(command_id)
+        driver.commands.publish(RollCommand(id=command_id, roll_angle=math.radians(1.0), stroke_duration=0.1))
+        if driver.result_for(command_id, 3.0) is not None:
+            return
+    raise AssertionError(("the planner does not answer", sent, driver.diag()))
+
+
 def campaign(plan: dict, out, tmp_path, capsys) -> dict:
     path = tmp_path / f"{out.name}.yaml"
     path.write_text(yaml.safe_dump(plan))
@@ -110,7 +127,7 @@ def residual_rates(rig: RigProcess, driver: DriverClient, *, first_id: int) -> l
         command_id = first_id + k
         driver.commands.publish(RollCommand(id=command_id, roll_angle=math.radians(roll_deg), stroke_duration=0.1))
         result = driver.result_for(command_id, 30.0)
-        assert result is not None and result.status == "flown", (result, driver.process.output()[-2000:])
+        assert result is not None and result.status == "flown", (result, driver.process.output()[-2000:], driver.diag())
         rates.append(abs(result.final_roll_rate))
     return rates
 
@@ -119,6 +136,7 @@ def test_campaign_on_the_emulated_rig_identifies_the_hidden_model_and_the_residu
         ros_context, start_process, tmp_path, capsys):
     started = time.monotonic()
     rig = RigProcess(str(tmp_path / "rig-tty"), c_star=TRUE_C, i_star=TRUE_I, roll_noise=NOISE, noise_seed=11)
+    driver = None
     try:
         mismatched = planner(start_process, "-p", "c_star:=1.0", "-p", "i_star:=0.0", name="planner")
         driver_proc = start_process(driver_args(port=rig.port, **DRIVER), name="driver")
@@ -150,17 +168,26 @@ def test_campaign_on_the_emulated_rig_identifies_the_hidden_model_and_the_residu
             "c_star", "i_star", "c_star_ci95", "i_star_ci95", "residual_rms_deg", "n_strokes", "n_samples")}}
 
         mismatched.stop()
+        # The stopped planner leaves the graph before its successor is waited for: while the graph still showed its
+        # subscription and its publisher, the waits below passed on them, and the first command sent to the new
+        # planner before it matched was lost (a Jazzy CI run: no StrokeResult in 30 s).
+        assert driver.wait(lambda: not any(info.node_name == "planner" for info in
+                                           driver.node.get_subscriptions_info_by_topic("/roll_command")), 30.0)
         planner(start_process, "--params-file", str(params), name="planner-identified")
         wait_for_planner(driver, 2)
+        planner_answers(driver, first_id=1900)
         after_each = residual_rates(rig, driver, first_id=2000)
         before_rate, after_rate = statistics.median(before_each), statistics.median(after_each)
         figures.update(before_rate=before_rate, after_rate=after_rate, ratio=before_rate / after_rate,
                        before_each=[round(r, 4) for r in before_each], after_each=[round(r, 4) for r in after_each],
                        rig=rig.state(), elapsed_s=round(time.monotonic() - started, 1))
         print(f"\nHIL campaign figures: {json.dumps(figures)}")
-        driver.transition("deactivate")
-        driver.close()
     finally:
+        # Closed whatever happened: a client node left in this process stays in the graph of the tests after it
+        # (on Jazzy a context's shutdown does not take its nodes' participant down): two later tests once failed on it.
+        if driver is not None:
+            driver.transition("deactivate")
+            driver.close()
         rig.stop()
     assert abs(fit["c_star"] / TRUE_C - 1) < 0.03, figures
     assert abs(fit["i_star"] - TRUE_I) < 0.02, figures
